@@ -25,7 +25,9 @@ __all__ = [
     "matrix_to_quat",
     "axis_angle_to_quat",
     "quat_to_axis_angle",
+    "axis_rotation",
     "euler_to_matrix",
+    "matrix_to_euler",
     "matrix_to_6d",
     "sixd_to_matrix",
     "quat_slerp",
@@ -144,15 +146,19 @@ def quat_to_axis_angle(q: np.ndarray) -> np.ndarray:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def _axis_matrix(axis: str, angle: np.ndarray) -> np.ndarray:
+def axis_rotation(axis: str, angle) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) about the principal axis ``"x"``, ``"y"`` or ``"z"``."""
+    angle = np.asarray(angle, dtype=np.float64)
     c, s = np.cos(angle), np.sin(angle)
     o, z = np.ones_like(angle), np.zeros_like(angle)
     if axis == "x":
         m = [o, z, z, z, c, -s, z, s, c]
     elif axis == "y":
         m = [c, z, s, z, o, z, -s, z, c]
-    else:
+    elif axis == "z":
         m = [c, -s, z, s, c, z, z, z, o]
+    else:
+        raise ValueError(f"bad axis {axis!r}")
     return np.stack(m, axis=-1).reshape(angle.shape + (3, 3))
 
 
@@ -168,8 +174,34 @@ def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:
         raise ValueError(f"bad Euler order {order!r} for angles of shape {angles.shape}")
     out = np.broadcast_to(np.eye(3), angles.shape[:-1] + (3, 3)).copy()
     for i, a in enumerate(order):
-        out = out @ _axis_matrix(a, angles[..., i])
+        out = out @ axis_rotation(a, angles[..., i])
     return out
+
+
+def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
+    """Invert :func:`euler_to_matrix` for three distinct axes; returns (..., 3).
+
+    The first and last angles lie in (-pi, pi], the middle one in [-pi/2, pi/2].
+    At gimbal lock (middle angle +-pi/2) the last angle absorbs the free
+    rotation; elsewhere the reconstruction is exact to rounding.
+    """
+    m = np.asarray(m, dtype=np.float64)
+    order = order.lower()
+    if len(order) != 3 or any(a not in _AXES for a in order):
+        raise ValueError(f"bad Euler order {order!r}")
+    i, j, k = (_AXES[a] for a in order)
+    if len({i, j, k}) != 3:
+        raise ValueError(f"Euler order {order!r} needs three distinct axes")
+    sign = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
+    # R[i, k] = sign * sin(b); R[j, k] = -sign * sin(a) cos(b); R[k, k] = cos(a) cos(b)
+    cb = np.hypot(m[..., i, i], m[..., i, j])
+    b = np.arctan2(sign * m[..., i, k], cb)
+    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
+    # the last angle from the residual rotation, so that it absorbs any error in a (gimbal lock)
+    resid = np.swapaxes(axis_rotation(order[0], a) @ axis_rotation(order[1], b), -1, -2) @ m
+    u, v = (k + 1) % 3, (k + 2) % 3
+    c = np.arctan2(resid[..., v, u], resid[..., u, u])
+    return np.stack([a, b, c], axis=-1)
 
 
 def matrix_to_6d(m: np.ndarray) -> np.ndarray:

@@ -110,3 +110,15 @@ def test_resample_keeps_time_span():
     r = m.resample(30)
     assert r.n_frames == 31 and r.fps == 30.0
     assert np.allclose(r.root_pos[:, 0], np.arange(31) / 30.0)
+
+
+@pytest.mark.parametrize("order", ["xyz", "xzy", "yxz", "yzx", "zxy", "zyx"])
+def test_matrix_to_euler_inverts_euler_to_matrix(order):
+    from physmodpo_core.rotations import matrix_to_euler
+
+    m = quat_to_matrix(random_quats(300))
+    angles = matrix_to_euler(m, order)
+    assert np.abs(angles[:, 1]).max() <= np.pi / 2 + 1e-12
+    assert np.allclose(euler_to_matrix(angles, order), m, atol=1e-10)
+    with pytest.raises(ValueError):
+        matrix_to_euler(m, "xxy")

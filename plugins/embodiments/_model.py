@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Geom", "Hinge", "Link", "BodyModel", "geom_mass_inertia", "link_inertial",
-           "axis_rotation", "euler_from_matrix", "matrix_from_euler", "fmt"]
+from physmodpo_core.rotations import quat_to_matrix
 
-_AXIS = {"x": 0, "y": 1, "z": 2}
+__all__ = ["Geom", "Hinge", "Link", "BodyModel", "geom_mass_inertia", "link_inertial",
+           "fmt"]
+
 
 
 def fmt(x) -> str:
@@ -119,15 +120,6 @@ class BodyModel:
 # ----------------------------------------------------------------------------- inertia
 
 
-def _quat_matrix(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def _frame_z_to(d: np.ndarray) -> np.ndarray:
     """A rotation whose third column is the unit vector ``d`` (deterministic)."""
     d = d / np.linalg.norm(d)
@@ -152,7 +144,7 @@ def geom_mass_inertia(g: Geom, density: float) -> tuple[float, np.ndarray, np.nd
         hx, hy, hz = g.size
         m = density * 8.0 * hx * hy * hz
         local = np.diag([hy * hy + hz * hz, hx * hx + hz * hz, hx * hx + hy * hy]) * m / 3.0
-        rot = _quat_matrix(g.quat)
+        rot = quat_to_matrix(g.quat)
         return m, np.asarray(g.pos, float), rot @ local @ rot.T
     if g.kind == "capsule":
         p0, p1 = np.asarray(g.p0, float), np.asarray(g.p1, float)
@@ -187,54 +179,3 @@ def link_inertial(geoms, density: float) -> tuple[float, np.ndarray, np.ndarray,
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1.0
     return float(mass), com, moments, axes
-
-
-# ----------------------------------------------------------------------------- Euler angles
-
-
-def axis_rotation(axis: str, angle) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) about a principal axis."""
-    angle = np.asarray(angle, dtype=np.float64)
-    c, s = np.cos(angle), np.sin(angle)
-    o, z = np.ones_like(angle), np.zeros_like(angle)
-    if axis == "x":
-        m = [o, z, z, z, c, -s, z, s, c]
-    elif axis == "y":
-        m = [c, z, s, z, o, z, -s, z, c]
-    elif axis == "z":
-        m = [c, -s, z, s, c, z, z, z, o]
-    else:
-        raise ValueError(f"bad axis {axis!r}")
-    return np.stack(m, axis=-1).reshape(angle.shape + (3, 3))
-
-
-def matrix_from_euler(angles: np.ndarray, order: str) -> np.ndarray:
-    """``R = R_order[0](a0) @ R_order[1](a1) @ R_order[2](a2)`` (intrinsic; MuJoCo's hinge composition)."""
-    angles = np.asarray(angles, dtype=np.float64)
-    out = axis_rotation(order[0], angles[..., 0])
-    for k in (1, 2):
-        out = out @ axis_rotation(order[k], angles[..., k])
-    return out
-
-
-def euler_from_matrix(m: np.ndarray, order: str) -> np.ndarray:
-    """Invert :func:`matrix_from_euler` for three distinct axes; returns (..., 3).
-
-    The first and last angles lie in (-pi, pi], the middle one in [-pi/2, pi/2].
-    At gimbal lock (middle angle +-pi/2) the last angle absorbs the free
-    rotation; elsewhere the reconstruction is exact to rounding.
-    """
-    m = np.asarray(m, dtype=np.float64)
-    i, j, k = (_AXIS[a] for a in order)
-    if len({i, j, k}) != 3:
-        raise ValueError(f"Euler order {order!r} needs three distinct axes")
-    sign = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    # R[i, k] = sign * sin(b); R[j, k] = -sign * sin(a) cos(b); R[k, k] = cos(a) cos(b)
-    cb = np.hypot(m[..., i, i], m[..., i, j])
-    b = np.arctan2(sign * m[..., i, k], cb)
-    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
-    # the last angle from the residual rotation, so that it absorbs any error in a (gimbal lock)
-    resid = np.swapaxes(axis_rotation(order[0], a) @ axis_rotation(order[1], b), -1, -2) @ m
-    u, v = (k + 1) % 3, (k + 2) % 3
-    c = np.arctan2(resid[..., v, u], resid[..., u, u])
-    return np.stack([a, b, c], axis=-1)

@@ -34,7 +34,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from ._model import BodyModel, _frame_z_to, euler_from_matrix, fmt
+from physmodpo_core.rotations import matrix_to_euler
+
+from ._model import BodyModel, _frame_z_to, fmt
 
 __all__ = ["build_urdf", "PyBulletLayout", "load_into_pybullet", "set_qpos", "get_state", "link_frames",
            "DUMMY_MASS"]
@@ -48,7 +50,7 @@ _AXIS_VEC = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
 
 def _rpy(rot: np.ndarray) -> np.ndarray:
     """URDF roll-pitch-yaw of a rotation: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    yaw, pitch, roll = euler_from_matrix(rot, "zyx")
+    yaw, pitch, roll = matrix_to_euler(rot, "zyx")
     return np.array([roll, pitch, yaw])
 
 
@@ -63,9 +65,9 @@ def _shape_xml(g) -> tuple[str, str]:
         origin = f'<origin xyz="{fmt(g.pos)}" rpy="0 0 0"/>'
         geom = f'<sphere radius="{fmt(g.size[0])}"/>'
     elif g.kind == "box":
-        from ._model import _quat_matrix
+        from physmodpo_core.rotations import quat_to_matrix
 
-        origin = f'<origin xyz="{fmt(g.pos)}" rpy="{fmt(_rpy(_quat_matrix(g.quat)))}"/>'
+        origin = f'<origin xyz="{fmt(g.pos)}" rpy="{fmt(_rpy(quat_to_matrix(g.quat)))}"/>'
         geom = f'<box size="{fmt(2.0 * np.asarray(g.size))}"/>'
     else:
         raise ValueError(f"unknown geom kind {g.kind!r}")

@@ -277,9 +277,9 @@ class SMPLEmbodiment:
         self.sole_points = {}
         for f in self.feet:
             g = self.model.links[jx[f]].geoms[0]
-            from ._model import _quat_matrix
+            from physmodpo_core.rotations import quat_to_matrix
 
-            rot = _quat_matrix(g.quat)
+            rot = quat_to_matrix(g.quat)
             hx, hy, hz = g.size
             corners = [np.asarray(g.pos) + rot @ np.array([sx * hx, sy * hy, -hz]) for sx in (-1, 1) for sy in (-1, 1)]
             self.sole_points[f] = np.array(corners)
@@ -384,7 +384,7 @@ class SMPLEmbodiment:
         """
         from physmodpo_core.rotations import quat_canonical, quat_to_matrix
 
-        from ._model import euler_from_matrix
+        from physmodpo_core.rotations import matrix_to_euler
 
         self._check_skeleton(motion)
         rot = quat_to_matrix(motion.rotations)
@@ -392,7 +392,7 @@ class SMPLEmbodiment:
         qpos[:, :3] = motion.root_pos
         qpos[:, 3:7] = quat_canonical(motion.rotations[:, 0])
         for j, n in enumerate(self.skeleton.joint_names[1:], start=1):
-            qpos[:, self.dof_slices[n]] = euler_from_matrix(rot[:, j], self.hinge_order[n])
+            qpos[:, self.dof_slices[n]] = matrix_to_euler(rot[:, j], self.hinge_order[n])
         return qpos
 
     def qpos_to_motion(self, qpos, fps: float):
@@ -400,7 +400,7 @@ class SMPLEmbodiment:
         from physmodpo_core.rotations import matrix_to_quat, quat_normalize
         from physmodpo_core.types import Motion
 
-        from ._model import matrix_from_euler
+        from physmodpo_core.rotations import euler_to_matrix
 
         qpos = np.atleast_2d(np.asarray(qpos, dtype=np.float64))
         if qpos.shape[1] != self.nq:
@@ -408,7 +408,7 @@ class SMPLEmbodiment:
         rot = np.zeros((qpos.shape[0], self.skeleton.n_joints, 4))
         rot[:, 0] = quat_normalize(qpos[:, 3:7])
         for j, n in enumerate(self.skeleton.joint_names[1:], start=1):
-            rot[:, j] = matrix_to_quat(matrix_from_euler(qpos[:, self.dof_slices[n]], self.hinge_order[n]))
+            rot[:, j] = matrix_to_quat(euler_to_matrix(qpos[:, self.dof_slices[n]], self.hinge_order[n]))
         return Motion(self.skeleton, fps, qpos[:, :3], rot)
 
     def retarget(self, motion):
