@@ -9,8 +9,8 @@ import pytest
 
 from physmodpo_core.data.bvh import parse_bvh, read_bvh
 from physmodpo_core.data.joint_maps import BANDAI, CMU, bvh_targets, get_joint_map, load_joint_map, map_positions
-from physmodpo_core.data.retarget import (ANKLE_SOLE_HEIGHT, TOE_SOLE_HEIGHT, resample_positions,
-                                          retarget_many)
+from physmodpo_core.data.retarget import resample_positions, retarget_many
+from physmodpo_core.feet import lowest_sole
 from physmodpo_core.types import MotionError
 
 from data_helpers import MAX_NAMES, MB_NAMES, SMALL_BVH, synth_bvh
@@ -59,9 +59,8 @@ def test_cmu_namings_retarget_exactly(tmp_path, names):
     assert motion.fps == 30.0 and motion.n_frames == 11  # 120 -> 30 fps: 40/4 + 1
     assert abs(rep.scale - 1.0) < 0.02  # same proportions, CMU units
     assert rep.mean_error < 0.01, rep
-    # feet on the ground: the lowest sole touches z = 0
-    z = motion.positions[..., 2]
-    lowest = min((z[:, [7, 8]] - ANKLE_SOLE_HEIGHT).min(), (z[:, [10, 11]] - TOE_SOLE_HEIGHT).min())
+    # feet on the ground: the lowest sole corner touches z = 0
+    lowest = lowest_sole(motion.skeleton, motion.positions, motion.world_rotations).min()
     assert abs(lowest) < 1e-6
 
 

@@ -213,20 +213,35 @@ def test_rest_pose_stands_on_floor(emb, mj):
         assert "world" in bodies and bodies - {"world"} <= set(emb.feet), bodies
 
 
-def test_foot_heights_agree_with_data_pipeline(emb):
-    from physmodpo_core.data.retarget import ANKLE_SOLE_HEIGHT, TOE_SOLE_HEIGHT
+def test_foot_boxes_agree_with_data_pipeline(emb, mj):
+    from physmodpo_core.data.retarget import ANKLE_SOLE_HEIGHT, ground_offset
+    from physmodpo_core.feet import sole_points
 
     rest = smpl_skeleton().rest_positions()
     j = smpl_skeleton().index
     sole = -emb.standing_root_height
-    for side in ("left", "right"):
-        assert abs(rest[j(f"{side}_ankle"), 2] - sole - ANKLE_SOLE_HEIGHT) < 0.01
-        assert abs(rest[j(f"{side}_foot"), 2] - sole - TOE_SOLE_HEIGHT) < 0.012
-    # the data pipeline's ground rule puts the rest pose exactly on the floor
-    from physmodpo_core.data.retarget import ground_offset
-
-    pos = emb.qpos_to_motion(emb.rest_qpos()[None], 30.0).positions
-    assert abs(ground_offset(pos)) < 1e-6
+    assert abs(min(rest[j("left_ankle"), 2], rest[j("right_ankle"), 2]) - sole - ANKLE_SOLE_HEIGHT) < 1e-9
+    # the MuJoCo box corners are the shared sole points
+    data = mujoco.MjData(mj)
+    data.qpos[:] = emb.rest_qpos()
+    mujoco.mj_forward(mj, data)
+    for name, corners in sole_points(smpl_skeleton()).items():
+        b = mj.body(name).id
+        world = data.xpos[b] + corners @ data.xmat[b].reshape(3, 3).T
+        assert np.allclose(world[:, 2], 0.0, atol=1e-9), name
+    # the data pipeline's ground rule puts the rest pose exactly on the floor, and a tilted foot too
+    m = emb.qpos_to_motion(emb.rest_qpos()[None], 30.0)
+    assert abs(ground_offset(m.positions, m.world_rotations)) < 1e-9
+    q = emb.rest_qpos()
+    q[emb.dof_slices["left_ankle"].start] = 0.4  # toes down
+    m = emb.qpos_to_motion(q[None], 30.0)
+    shift = ground_offset(m.positions, m.world_rotations)
+    q[2] += shift
+    data.qpos[:] = q
+    mujoco.mj_forward(mj, data)
+    lows = [float((data.xpos[mj.body(n).id] + c @ data.xmat[mj.body(n).id].reshape(3, 3).T)[:, 2].min())
+            for n, c in sole_points(smpl_skeleton()).items()]
+    assert abs(min(lows)) < 1e-9
 
 
 # ----------------------------------------------------------------------------- physics
@@ -293,11 +308,6 @@ def test_joint_limits_human_like(emb, mj):
         assert -np.pi / 2 < mid[0] and mid[1] < np.pi / 2, n
 
 
-#: Joints whose local rotations the position-only retargeter pins down well.
-WELL_POSED = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "spine1",
-              "left_shoulder", "right_shoulder")
-
-
 def _clipping(emb, motions, joints):
     cols = [k for k, n in enumerate(emb.joint_names) if n.rsplit("_", 1)[0] in joints]
     viol = np.concatenate([emb.limit_violation(emb.motion_to_qpos(m)) for m in motions])[:, cols]
@@ -307,19 +317,11 @@ def _clipping(emb, motions, joints):
 
 
 def test_joint_limits_contain_real_data(emb, real_motions, record_property):
-    values, frames, worst = _clipping(emb, real_motions, WELL_POSED)
+    values, frames, worst = _clipping(emb, real_motions, tuple(emb.hinge_order))
     record_property("clipped_share_values", values)
     record_property("clipped_share_frames", frames)
-    print(f"\njoint-limit clipping (legs, spine1, shoulders): {values:.4%} of hinge values, "
+    print(f"\njoint-limit clipping (all joints): {values:.4%} of hinge values, "
           f"{frames:.2%} of frames; most clipped: {worst}")
-    assert values < 0.005
-    assert frames < 0.05
-
-
-@pytest.mark.xfail(strict=False, reason="the retargeter leaves non-anatomical rotations on joints that positions "
-                   "pin down badly: spine2 flexed ~2.4 rad and undone by spine3, neck and collars flipped by ~pi, "
-                   "forearm twists near +-pi (measured on 80 Bandai clips)")
-def test_all_real_rotations_inside_limits(emb, real_motions):
-    values, frames, worst = _clipping(emb, real_motions, tuple(emb.hinge_order))
-    print(f"\njoint-limit clipping (all joints): {values:.4%} of values, {frames:.2%} of frames; {worst}")
-    assert values < 0.005 and frames < 0.05
+    # measured on the embedded set: 0.045% of values, 2.3% of frames (mostly elbow x on punches and dances)
+    assert values < 0.001
+    assert frames < 0.03

@@ -91,6 +91,6 @@ def read_amass(path: str | Path, up: str = "z", fps: float | None = CANONICAL_FP
     if fps is not None:
         m = m.resample(fps)
     if ground:
-        shift = ground_offset(m.positions)
+        shift = ground_offset(m.positions, m.world_rotations)
         m = m.replace(root_pos=m.root_pos + np.array([0.0, 0.0, shift]), meta={**m.meta, "ground_shift_m": shift})
     return m

@@ -113,7 +113,7 @@ def build_default(source: str | Path, out: str | Path, per_combo: int = 3, seed:
 
     from .dataset import save_motions
     from .joint_maps import BANDAI, bvh_targets
-    from .retarget import ANKLE_SOLE_HEIGHT, TOE_SOLE_HEIGHT, retarget_many
+    from .retarget import ANKLE_SOLE_HEIGHT, retarget_many
 
     torch.set_num_threads(1)
     t0 = time.time()
@@ -163,7 +163,7 @@ def build_default(source: str | Path, out: str | Path, per_combo: int = 3, seed:
         "per_combo_dataset2": per_combo, "seed": seed, "fit_iters": iters,
         "fit_error_mean_m": float(sum(errs) / len(errs)),
         "fit_error_max_m": float(max(r.max_error for r in reports)),
-        "ankle_sole_height_m": ANKLE_SOLE_HEIGHT, "toe_sole_height_m": TOE_SOLE_HEIGHT,
+        "ankle_sole_height_m": ANKLE_SOLE_HEIGHT, "foot_model": "physmodpo_core.feet",
         "build_seconds": round(time.time() - t0, 1),
     }
     info = save_motions(out, motions, info)

@@ -14,9 +14,9 @@ batch fitted together):
    rotation-magnitude regulariser (defines the twist the positions leave
    free) and a temporal smoothness term on the local rotation matrices;
 6. put the feet on the ground: shift vertically so the lowest sole over the
-   clip touches z = 0 (sole = ankle - :data:`ANKLE_SOLE_HEIGHT`, toe joint -
-   :data:`TOE_SOLE_HEIGHT`; other joints count with :data:`BODY_CLEARANCE` so a
-   lying or crawling body does not sink).
+   clip touches z = 0 (the soles are the foot boxes of :mod:`physmodpo_core.feet`;
+   other joints count with :data:`BODY_CLEARANCE` so a lying or crawling body
+   does not sink).
 
 The fit error is returned with each clip: mean and max position error (metres, after
 scaling) over the position-matched joints (pelvis and legs), and the mean angle (degrees)
@@ -33,11 +33,11 @@ import numpy as np
 
 from ..rotations import matrix_to_quat, quat_to_axis_angle
 from ..skeleton import SMPL_JOINTS, fk, fk_torch, smpl_skeleton
+from ..feet import ANKLE_SOLE_HEIGHT, lowest_sole
 from ..types import CANONICAL_FPS, Motion, MotionError
 
 __all__ = [
     "ANKLE_SOLE_HEIGHT",
-    "TOE_SOLE_HEIGHT",
     "BODY_CLEARANCE",
     "FitReport",
     "retarget_positions",
@@ -46,11 +46,6 @@ __all__ = [
     "ground_offset",
 ]
 
-#: Height of the SMPL ankle joint above the sole when standing flat (metres).
-ANKLE_SOLE_HEIGHT = 0.08
-#: Height of the SMPL foot (toe-base) joint above the sole when standing flat (metres).
-#: ANKLE - TOE = 0.06 m matches the rest ankle-to-foot drop of ``smpl_skeleton()`` (0.056 m).
-TOE_SOLE_HEIGHT = 0.02
 #: Clearance kept between the floor and any other joint (hands, knees, head...) (metres).
 BODY_CLEARANCE = 0.05
 
@@ -68,11 +63,25 @@ _PRIMARY_CHILD = {
 }
 
 
-#: Multiplier of the rotation-magnitude regulariser per joint: the torso and collars bend little in
-#: people, so the fit spreads a pose over the limbs rather than folding the spine or flipping a collar.
-_REG_SCALE = np.array([0.0 if n == "pelvis" else
-                       30.0 if n in ("spine1", "spine2", "spine3", "neck", "left_collar", "right_collar") else
-                       1.0 for n in SMPL_JOINTS])
+def _reg_scale() -> np.ndarray:
+    """Multiplier (24, 3) of the rotation regulariser per joint and axis-angle component.
+
+    The torso and collars bend little in people, so the fit spreads a pose over the limbs rather
+    than folding the spine or flipping a collar; knees and elbows are hinges in all but name, so
+    rotation off their flexion axis (y for knees, z for elbows) is expensive and the hip or
+    shoulder twists instead.
+    """
+    out = np.ones((len(SMPL_JOINTS), 3))
+    out[0] = 0.0
+    for n in ("spine1", "spine2", "spine3", "neck", "left_collar", "right_collar"):
+        out[_J[n]] = 30.0
+    for side in ("left", "right"):
+        out[_J[f"{side}_knee"]] = (30.0, 1.0, 30.0)
+        out[_J[f"{side}_elbow"]] = (30.0, 30.0, 1.0)
+    return out
+
+
+_REG_SCALE = _reg_scale()
 
 
 @dataclass(frozen=True)
@@ -207,18 +216,26 @@ def _init_pose(targets: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np
     return root_pos, local
 
 
-def ground_offset(positions: np.ndarray) -> float:
-    """Vertical shift (to add) that puts the lowest sole of a clip on z = 0.
+def ground_offset(positions: np.ndarray, world_rotations: np.ndarray, stance: np.ndarray | None = None) -> float:
+    """Vertical shift (to add) that puts the clip's soles on z = 0.
 
-    ``positions`` (T, 24, 3) SMPL joint positions.
+    ``positions`` (T, 24, 3) and ``world_rotations`` (T, 24, 3, 3) of SMPL joints; the soles
+    are the foot boxes of :mod:`physmodpo_core.feet`, which the SMPL embodiment collides with.
+    With ``stance`` (T,) flags of frames on which a foot stands flat, the median lowest sole
+    over those frames goes to z = 0 (a toe dipping at push-off, which a rigid SMPL toe
+    cannot follow, does not lift the whole clip); otherwise the lowest sole of the clip
+    does. Other joints keep :data:`BODY_CLEARANCE` from the floor either way, so a lying or
+    crawling body does not sink.
     """
     z = positions[..., 2]
-    feet = np.stack([z[:, _J["left_ankle"]] - ANKLE_SOLE_HEIGHT, z[:, _J["right_ankle"]] - ANKLE_SOLE_HEIGHT,
-                     z[:, _J["left_foot"]] - TOE_SOLE_HEIGHT, z[:, _J["right_foot"]] - TOE_SOLE_HEIGHT], -1)
     others = [j for j in range(z.shape[1]) if SMPL_JOINTS[j] not in
               ("left_ankle", "right_ankle", "left_foot", "right_foot")]
-    low = min(float(feet.min()), float((z[:, others] - BODY_CLEARANCE).min()))
-    return -low
+    soles = lowest_sole(smpl_skeleton(), positions, world_rotations)
+    if stance is not None and np.any(stance):
+        feet = float(np.median(soles[np.asarray(stance, bool)]))
+    else:
+        feet = float(soles.min())
+    return -min(feet, float((z[:, others] - BODY_CLEARANCE).min()))
 
 
 #: Joints matched by position (legs and pelvis: the source is scaled by leg length, so their
@@ -266,9 +283,106 @@ def direction_errors(positions: np.ndarray, targets: np.ndarray, weights: np.nda
     return np.stack(out, -1) if out else np.zeros((positions.shape[0], 0))
 
 
+#: Weight of the flat-sole term (squared metres of sole-corner height spread) on stance frames.
+FLAT_FOOT_WEIGHT = 10.0
+
+
+def stance_frames(targets: np.ndarray, seg_start: np.ndarray, fps: float = CANONICAL_FPS,
+                  height: float = 0.04, speed: float = 0.4) -> np.ndarray:
+    """(N, 4) flags for left ankle, left toe, right ankle, right toe: that sole should be flat.
+
+    A toe is planted when the source toe joint is near its clip's lowest height and slow; an
+    ankle (heel and midfoot) when, in addition, the source ankle is near its lowest height.
+    """
+    out = np.zeros((targets.shape[0], 4), dtype=bool)
+    starts = list(np.nonzero(seg_start)[0]) + [targets.shape[0]]
+    for a, b in zip(starts[:-1], starts[1:]):
+        seg = targets[a:b]
+        for k, side in enumerate(("left", "right")):
+            ankle, toe = seg[:, _J[f"{side}_ankle"]], seg[:, _J[f"{side}_foot"]]
+            v = np.linalg.norm(np.gradient(toe[:, :2], axis=0), axis=-1) * fps if len(seg) > 1 else np.zeros(len(seg))
+            toe_down = (toe[:, 2] - toe[:, 2].min() < height) & (v < speed)
+            out[a:b, 2 * k + 1] = toe_down
+            out[a:b, 2 * k] = toe_down & (ankle[:, 2] - ankle[:, 2].min() < height)
+    return out
+
+
+def _first(n: int) -> np.ndarray:
+    seg = np.zeros(n, dtype=bool)
+    seg[0] = True
+    return seg
+
+
+def lower_feet_to_soles(targets: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Move the source ankle and toe targets to where SMPL's joints sit above a flat sole.
+
+    Capture skeletons place the ankle and toe joints at other heights above the floor than
+    SMPL does (Bandai-Namco's ankle is ~11.5 cm up, SMPL's 8 cm). On the clip's stance
+    frames the source floor is z = 0 (as every importer leaves it), so the median stance
+    heights of the source joints say how far to move them; they move along the foot's own
+    down direction, which is -z whenever the foot is flat.
+    """
+    out = np.array(targets, dtype=np.float64)
+    sk = smpl_skeleton()
+    rest = sk.rest_positions()
+    sole_z = min(rest[_J["left_ankle"], 2], rest[_J["right_ankle"], 2]) - ANKLE_SOLE_HEIGHT
+    stance = stance_frames(out, _first(len(out)))
+    for k, side in enumerate(("left", "right")):
+        a, f = _J[f"{side}_ankle"], _J[f"{side}_foot"]
+        if weights[a] <= 0 or weights[f] <= 0 or not stance[:, 2 * k].any():
+            continue
+        drop_a = float(np.median(out[stance[:, 2 * k], a, 2])) - (rest[a, 2] - sole_z)
+        drop_t = float(np.median(out[stance[:, 2 * k + 1], f, 2])) - (rest[f, 2] - sole_z)
+        d = out[:, f] - out[:, a]
+        horiz = np.linalg.norm(d[:, :2], axis=-1)
+        pitch = np.arctan2(-d[:, 2], horiz)
+        phi = pitch - float(np.median(pitch[stance[:, 2 * k]]))  # toe-down rotation from flat
+        heading = d[:, :2] / np.maximum(horiz[:, None], 1e-9)
+        down = np.concatenate([heading * -np.sin(phi)[:, None], -np.cos(phi)[:, None]], axis=-1)
+        out[:, a] += drop_a * down
+        out[:, f] += drop_t * down
+    return out
+
+
+def calibrate_foot_pitch(targets: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Rotate each source ankle-to-toe vector so that a flat source foot gives a flat SMPL foot.
+
+    Capture skeletons put the ankle and toe joints at other heights above the sole than SMPL
+    does, so the source's ankle-to-toe direction on a flat foot is pitched differently from
+    SMPL's rest direction. The offset is measured on the clip's stance frames (median) and
+    removed from every frame, about the foot's horizontal lateral axis.
+    """
+    out = np.array(targets, dtype=np.float64)
+    rest = smpl_skeleton().offsets
+    stance = stance_frames(out, _first(len(out)))
+    for k, side in enumerate(("left", "right")):
+        a, f = _J[f"{side}_ankle"], _J[f"{side}_foot"]
+        if weights[a] <= 0 or weights[f] <= 0 or not stance[:, 2 * k].any():
+            continue
+        d = out[:, f] - out[:, a]
+        horiz = np.linalg.norm(d[:, :2], axis=-1)
+        pitch = np.arctan2(-d[:, 2], horiz)  # positive = toe below ankle
+        smpl_pitch = np.arctan2(-rest[f, 2], np.linalg.norm(rest[f, :2]))
+        delta = float(np.median(pitch[stance[:, 2 * k]]) - smpl_pitch)
+        # rotate each d by -delta about the axis perpendicular to its heading in the horizontal plane
+        heading = d[:, :2] / np.maximum(horiz[:, None], 1e-9)
+        new_pitch = pitch - delta
+        length = np.linalg.norm(d, axis=-1)
+        d_new = np.concatenate([heading * (length * np.cos(new_pitch))[:, None],
+                                -(length * np.sin(new_pitch))[:, None]], axis=-1)
+        out[:, f] = out[:, a] + d_new
+    return out
+
+
 def _fit(targets: np.ndarray, weights: np.ndarray, seg_start: np.ndarray, iters: int,
          reg: float, smooth: float) -> tuple[np.ndarray, np.ndarray]:
-    """L-BFGS refinement; returns root_pos (N, 3) and local quaternions (N, 24, 4)."""
+    """L-BFGS refinement; returns root_pos (N, 3) and local quaternions (N, 24, 4).
+
+    On stance frames (:func:`stance_frames`) the planted soles are also kept flat (the toes
+    bend at the toe joint when only they are planted): a foot standing on the floor in the
+    source stands flat on it in SMPL, whatever the two skeletons' ankle-to-toe geometry.
+    """
+    from ..feet import sole_points
     import torch
 
     from ..rotations import axis_angle_to_matrix_t
@@ -294,11 +408,16 @@ def _fit(targets: np.ndarray, weights: np.ndarray, seg_start: np.ndarray, iters:
     n = targets.shape[0]
     wsum = max(float(pos_mask.sum()), 1e-9) * n
     dsum = max(float(pair_w.sum()), 1e-9) * n
-    reg_scale = torch.tensor(_REG_SCALE, dtype=dtype)[None, :, None]
+    reg_scale = torch.tensor(_REG_SCALE, dtype=dtype)[None]
+    stance = torch.tensor(stance_frames(targets, seg_start), dtype=dtype)  # (N, 4)
+    soles = sole_points(sk)
+    flat_bodies = [_J[n] for n in ("left_ankle", "left_foot", "right_ankle", "right_foot")]
+    sole_c = [torch.tensor(soles[n], dtype=dtype) for n in ("left_ankle", "left_foot", "right_ankle", "right_foot")]
+    n_stance = max(float(stance.sum()), 1.0)
 
     def loss_fn():
         rot = axis_angle_to_matrix_t(aa)
-        pos, _ = fk_torch(sk, root, rot, offsets)
+        pos, glob = fk_torch(sk, root, rot, offsets)
         data = (w * (pos - tgt) ** 2).sum() / wsum
         if pairs:
             dirs = torch.stack([unit(pos[:, b] - _point(pos, a)) for a, b, _ in pairs], 1)
@@ -307,7 +426,11 @@ def _fit(targets: np.ndarray, weights: np.ndarray, seg_start: np.ndarray, iters:
         s = 0.0
         if n > 1:
             s = smooth * (cont * (rot[1:, 1:] - rot[:-1, 1:]) ** 2).sum() / (n * 23)
-        return data + r + s
+        flat = 0.0
+        for k in range(4):
+            z = (glob[:, flat_bodies[k]] @ sole_c[k].T)[:, 2, :]  # (N, 4) corner heights relative to the body
+            flat = flat + (stance[:, k] * ((z - z.mean(-1, keepdim=True)) ** 2).sum(-1)).sum()
+        return data + r + s + FLAT_FOOT_WEIGHT * flat / n_stance
 
     if iters > 0:
         opt = torch.optim.LBFGS([root, aa], lr=1.0, max_iter=iters, history_size=20,
@@ -347,11 +470,16 @@ def retarget_many(clips: Sequence[Mapping], *, iters: int = 150, reg: float = 1e
             raise MotionError(f"{name}: targets hold NaN or infinite values")
         wt = np.asarray(c["weights"], dtype=np.float64)
         tg = resample_positions(tg, float(c["fps"]), CANONICAL_FPS)
-        scale = smpl_leg / max(_leg_length(tg, wt), 1e-9)
-        tg = tg * scale
+        src = tg
+        scale = smpl_leg / max(_leg_length(src, wt), 1e-9)
+        for _ in range(2):  # lowering the feet lengthens the source legs: rescale once more
+            tg = lower_feet_to_soles(src * scale, wt)
+            scale *= smpl_leg / max(_leg_length(tg, wt), 1e-9)
+        tg = lower_feet_to_soles(src * scale, wt)
         if center_xy:
             ref = tg[0, 0] if wt[0] > 0 else 0.5 * (tg[0, _J["left_hip"]] + tg[0, _J["right_hip"]])
             tg = tg - np.array([ref[0], ref[1], 0.0])
+        tg = calibrate_foot_pitch(tg, wt)
         prepared.append((name, tg, wt, np.asarray(c.get("direct", wt > 0), dtype=bool), scale,
                          dict(c.get("meta", {}))))
     weights = np.max(np.stack([p[2] for p in prepared]), axis=0) if len(prepared) > 1 else prepared[0][2]
@@ -372,12 +500,12 @@ def retarget_many(clips: Sequence[Mapping], *, iters: int = 150, reg: float = 1e
     for (name, tg, wt, direct, scale, meta), n in zip(prepared, lengths):
         r, q = root[start:start + n], quats[start:start + n]
         start += n
-        pos, _ = fk(sk, r, q)
+        pos, glob = fk(sk, r, q)
         by_pos = direct & np.array([j in _POSITION_JOINTS for j in SMPL_JOINTS])
         err = np.linalg.norm(pos[:, by_pos] - tg[:, by_pos], axis=-1)
         dir_err = np.degrees(direction_errors(pos, tg, wt * direct))
         dir_mean = float(dir_err.mean()) if dir_err.size else 0.0
-        shift = ground_offset(pos) if ground else 0.0
+        shift = ground_offset(pos, glob, stance_frames(tg, _first(n))[:, ::2].any(1)) if ground else 0.0
         r = r + np.array([0.0, 0.0, shift])
         meta = {**meta, "fit_error_mean_m": float(err.mean()), "fit_error_max_m": float(err.max()),
                 "fit_direction_error_deg": dir_mean, "retarget_scale": float(scale)}

@@ -22,12 +22,12 @@ Model (one rigid body per SMPL joint, named after it; the pelvis is the root)
   boxes with flat soles for feet and toes; masses from ``density`` (1000
   kg/m^3 gives about 71 kg). Inertias are computed analytically and written
   explicitly to both the MJCF and the URDF.
-* **Feet.** All four sole boxes (heel+midfoot on the ankle body, toes on the
-  foot body) bottom out on one plane: the lowest of ``ankle - ANKLE_SOLE_HEIGHT``
-  and ``toe - TOE_SOLE_HEIGHT`` over both feet, the same rule as
-  :func:`physmodpo_core.data.retarget.ground_offset`, so the rest pose placed by
-  the data pipeline stands exactly on z = 0. :attr:`standing_root_height`
-  is the pelvis height that puts that plane on the floor.
+* **Feet.** The sole boxes of :mod:`physmodpo_core.feet` (heel+midfoot on the
+  ankle body, toes on the foot body), whose bottoms lie on one plane in the rest
+  pose; the data pipeline grounds clips with the same boxes
+  (:func:`physmodpo_core.data.retarget.ground_offset`), so the rest pose stands
+  exactly on z = 0. :attr:`standing_root_height` is the pelvis height that puts
+  that plane on the floor.
 * **Actuators.** One motor per hinge, gear 1, ``ctrl`` in Nm clipped to
   ``+-torque_limits`` (PHC-like, :data:`TORQUE_LIMITS` times ``torque_scale``).
 * **Contacts.** Excluded: parent-child, grandparent-grandchild and sibling body
@@ -50,10 +50,7 @@ from physmodpo_core import hookimpl
 __all__ = ["SMPLParams", "SMPLEmbodiment", "HINGE_ORDER", "JOINT_RANGES", "TORQUE_LIMITS",
            "physmodpo_register_embodiments"]
 
-try:  # the data pipeline's foot model; the fallback values are the same numbers
-    from physmodpo_core.data.retarget import ANKLE_SOLE_HEIGHT, TOE_SOLE_HEIGHT
-except ImportError:  # pragma: no cover
-    ANKLE_SOLE_HEIGHT, TOE_SOLE_HEIGHT = 0.08, 0.02
+from physmodpo_core.feet import ANKLE_SOLE_HEIGHT, foot_boxes, sole_points
 
 
 @dataclass
@@ -133,7 +130,7 @@ def _range(joint: str, axis: str) -> tuple[float, float]:
     return JOINT_RANGES[joint][axis]
 
 
-def _geoms(skel, sole_z: float):
+def _geoms(skel):
     """Per joint: the primitive shapes of its body, in the body frame (world-aligned at rest)."""
     from ._model import Geom
 
@@ -169,23 +166,9 @@ def _geoms(skel, sole_z: float):
         hand_dir = rel(f"{s}_wrist", f"{s}_hand")
         hand_dir = hand_dir / np.linalg.norm(hand_dir)
         out[f"{s}_hand"] = [Geom("capsule", (0.022,), p0=tuple(0.01 * hand_dir), p1=tuple(0.07 * hand_dir))]
-        # feet: boxes along the ankle->toe heading, soles on the common plane sole_z
-        toe = rel(f"{s}_ankle", f"{s}_foot")
-        yaw = float(np.arctan2(toe[1], toe[0]))
-        u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    for name, (centre, half, yaw) in foot_boxes(skel).items():
         quat = (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2)))
-        length = float(np.hypot(toe[0], toe[1]))
-        ankle_z = rest[j[f"{s}_ankle"]][2]
-        bottom = sole_z - ankle_z  # sole plane in the ankle frame
-        heel, top = 0.06, 0.0
-        half = ((length + heel) / 2, 0.045, (top - bottom) / 2)
-        centre = u * ((length - heel) / 2) + np.array([0.0, 0.0, (top + bottom) / 2])
-        out[f"{s}_ankle"] = [Geom("box", half, pos=tuple(centre), quat=quat)]
-        toe_bottom = sole_z - rest[j[f"{s}_foot"]][2]
-        toe_len, toe_top = 0.055, 0.015
-        half = (toe_len / 2, 0.045, (toe_top - toe_bottom) / 2)
-        centre = u * (toe_len / 2) + np.array([0.0, 0.0, (toe_top + toe_bottom) / 2])
-        out[f"{s}_foot"] = [Geom("box", half, pos=tuple(centre), quat=quat)]
+        out[name] = [Geom("box", tuple(float(v) for v in half), pos=tuple(float(v) for v in centre), quat=quat)]
     return out
 
 
@@ -224,10 +207,9 @@ class SMPLEmbodiment:
         skel = self.skeleton
         rest = skel.rest_positions()
         jx = {n: i for i, n in enumerate(skel.joint_names)}
-        sole_z = float(min(rest[jx["left_ankle"], 2] - ANKLE_SOLE_HEIGHT, rest[jx["right_ankle"], 2] - ANKLE_SOLE_HEIGHT,
-                           rest[jx["left_foot"], 2] - TOE_SOLE_HEIGHT, rest[jx["right_foot"], 2] - TOE_SOLE_HEIGHT))
+        sole_z = float(min(rest[jx["left_ankle"], 2], rest[jx["right_ankle"], 2]) - ANKLE_SOLE_HEIGHT)
         self.standing_root_height = -sole_z
-        geoms = _geoms(skel, sole_z)
+        geoms = _geoms(skel)
         links = []
         for i, n in enumerate(skel.joint_names):
             hinges = ()
@@ -274,15 +256,7 @@ class SMPLEmbodiment:
         inert = self.model.inertials()
         self.body_masses = {l.name: m[0] for l, m in zip(self.model.links, inert)}
         self.total_mass = float(sum(self.body_masses.values()))
-        self.sole_points = {}
-        for f in self.feet:
-            g = self.model.links[jx[f]].geoms[0]
-            from physmodpo_core.rotations import quat_to_matrix
-
-            rot = quat_to_matrix(g.quat)
-            hx, hy, hz = g.size
-            corners = [np.asarray(g.pos) + rot @ np.array([sx * hx, sy * hy, -hz]) for sx in (-1, 1) for sy in (-1, 1)]
-            self.sole_points[f] = np.array(corners)
+        self.sole_points = sole_points(skel)
         self._pb_layouts: dict[tuple[int, int], object] = {}
 
     # ------------------------------------------------------------------ models

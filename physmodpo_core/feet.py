@@ -1,0 +1,76 @@
+"""The SMPL foot model, shared by the data pipeline and the SMPL embodiment.
+
+Each foot is two flat-soled boxes: heel and midfoot on the ankle body, toes on the
+foot (toe-base) body. In the rest pose both feet's soles lie on one plane,
+:data:`ANKLE_SOLE_HEIGHT` below the lower ankle joint. The importers put a clip
+on the floor with the same boxes (:func:`lowest_sole`), so a motion that the data
+pipeline says touches the floor touches it in simulation too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .skeleton import Skeleton
+
+__all__ = ["ANKLE_SOLE_HEIGHT", "FOOT_JOINTS", "foot_boxes", "sole_points", "lowest_sole"]
+
+#: Height of the (lower) ankle joint above the sole plane in the rest pose, metres.
+ANKLE_SOLE_HEIGHT = 0.08
+#: Heel length behind the ankle, half width, toe-box length and toe-box top above the toe joint (m).
+HEEL_LENGTH = 0.06
+HALF_WIDTH = 0.045
+TOE_LENGTH = 0.055
+TOE_TOP = 0.015
+#: The bodies that carry sole boxes.
+FOOT_JOINTS = ("left_ankle", "left_foot", "right_ankle", "right_foot")
+
+
+def _sole_plane(skeleton: Skeleton) -> float:
+    rest = skeleton.rest_positions()
+    return float(min(rest[skeleton.index("left_ankle"), 2], rest[skeleton.index("right_ankle"), 2])
+                 - ANKLE_SOLE_HEIGHT)
+
+
+def foot_boxes(skeleton: Skeleton) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    """Per foot body: ``(centre (3,), half sizes (3,), yaw)`` of its box in the body's frame.
+
+    The boxes point along the rest ankle-to-toe heading (``yaw`` about z) and their
+    bottoms lie on the common sole plane.
+    """
+    rest = skeleton.rest_positions()
+    sole_z = _sole_plane(skeleton)
+    out = {}
+    for s in ("left", "right"):
+        a, f = skeleton.index(f"{s}_ankle"), skeleton.index(f"{s}_foot")
+        toe = rest[f] - rest[a]
+        yaw = float(np.arctan2(toe[1], toe[0]))
+        u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        length = float(np.hypot(toe[0], toe[1]))
+        bottom = sole_z - rest[a, 2]
+        out[f"{s}_ankle"] = (u * ((length - HEEL_LENGTH) / 2) + np.array([0.0, 0.0, bottom / 2]),
+                             np.array([(length + HEEL_LENGTH) / 2, HALF_WIDTH, -bottom / 2]), yaw)
+        toe_bottom = sole_z - rest[f, 2]
+        out[f"{s}_foot"] = (u * (TOE_LENGTH / 2) + np.array([0.0, 0.0, (TOE_TOP + toe_bottom) / 2]),
+                            np.array([TOE_LENGTH / 2, HALF_WIDTH, (TOE_TOP - toe_bottom) / 2]), yaw)
+    return out
+
+
+def sole_points(skeleton: Skeleton) -> dict[str, np.ndarray]:
+    """Per foot body: the four bottom corners (4, 3) of its box, in the body's frame."""
+    out = {}
+    for name, (centre, half, yaw) in foot_boxes(skeleton).items():
+        c, s = np.cos(yaw), np.sin(yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        out[name] = np.array([centre + rot @ np.array([sx * half[0], sy * half[1], -half[2]])
+                              for sx in (-1, 1) for sy in (-1, 1)])
+    return out
+
+
+def lowest_sole(skeleton: Skeleton, positions: np.ndarray, world_rotations: np.ndarray) -> np.ndarray:
+    """(T,) height of the lowest sole corner per frame, from joint positions and world rotations."""
+    pts = []
+    for name, corners in sole_points(skeleton).items():
+        j = skeleton.index(name)
+        pts.append(positions[:, j, None, :] + np.einsum("tij,pj->tpi", world_rotations[:, j], corners))
+    return np.concatenate(pts, axis=1)[..., 2].min(axis=1)
