@@ -27,11 +27,11 @@ def test_installed_example_appears_in_plugins_list(tmp_path):
     assert installed_here == _example_installed_in_env()
 
 
-def _example_installed_in_env():
-    from importlib.metadata import PackageNotFoundError, distribution
-
-    try:
-        distribution("physmodpo-example-reward")
-        return True
-    except PackageNotFoundError:
-        return False
+def _example_installed_in_env() -> bool:
+    """Whether the example is installed in this environment (asked in a clean interpreter: the test
+    session itself may have the example's source folder on sys.path)."""
+    code = ("from importlib.metadata import distribution, PackageNotFoundError\n"
+            "try:\n    distribution('physmodpo-example-reward'); print(1)\n"
+            "except PackageNotFoundError:\n    print(0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd="/")
+    return r.stdout.strip() == "1"
