@@ -1,0 +1,386 @@
+"""Retarget SMPL motions to a robot embodiment by keypoint inverse kinematics (mink), and export them.
+
+Method (:func:`retarget_to_robot`)
+----------------------------------
+1. **Scale.** ``s`` = robot leg length / SMPL leg length (hip -> knee -> ankle,
+   rest poses). Pelvis, hips, knees, ankles and toes are scaled about the world
+   origin (``s * p``: the floor stays at z = 0). The upper body is scaled per
+   segment: the target of spine, shoulders, elbows and wrists is its parent's
+   target plus the SMPL segment (pelvis->spine, pelvis->shoulder,
+   shoulder->elbow, elbow->wrist) times the robot/SMPL length ratio of that
+   segment, so the short robot arms reach the direction of the human arms.
+   Ankle and toe targets are raised/lowered by the difference between the
+   robot's and the scaled human's ankle (toe) height above the sole.
+2. **Contacts.** A human foot is in stance where its sole (the data
+   pipeline's model: ankle - 8 cm, toe - 2 cm) is within :data:`CONTACT_HEIGHT`
+   of the floor and the foot moves slower than :data:`CONTACT_SPEED`; runs
+   shorter than 3 frames are dropped. During a stance run the foot's target is
+   fixed: the run's mean position, sole height on the floor, flat with the
+   run's mean heading (no sliding, no penetration), with a higher weight.
+3. **IK.** mink frame tasks on every matched keypoint (position; orientation
+   for pelvis, torso (from SMPL ``spine3``) and feet -- the rest frames of both
+   skeletons are world-aligned, so a world rotation ``S`` of the human joint maps
+   to ``S @ B`` for the robot body with rest rotation ``B``), a weak posture task
+   towards the robot's standing pose, the configuration limit (joint ranges);
+   :data:`ITERS` QP iterations per frame (daqp), warm-started from the previous
+   frame (the first frame gets :data:`FIRST_ITERS`). Angles are finally clipped
+   to the joint ranges.
+4. **Ground.** On frames where a foot is in stance the root is shifted
+   vertically so the lowest sole point is at z = 0; in between the shift is
+   interpolated and never lets a sole below the floor.
+
+``meta["retarget_error_m"]``: mean distance between the robot keypoints and
+their (scaled) targets over frames and keypoints, after the ground shift.
+
+Export (:func:`write_csv`, :func:`write_npz`): Unitree-style CSV, one row per
+frame, no header: ``base x y z, base quaternion x y z w, joint angles (actuator
+order)`` -- 36 columns for the G1, 26 for the H1; and npz with ``qpos``,
+``fps``, ``joint_names``, ``base_pos``, ``base_quat_xyzw``. Both are written
+atomically (temporary file + rename).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+__all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
+           "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED"]
+
+ITERS = 10
+FIRST_ITERS = 60
+CONTACT_HEIGHT = 0.05  # m, human sole above the floor
+CONTACT_SPEED = 0.6  # m/s, human foot speed
+_ANKLE_SOLE, _TOE_SOLE = 0.08, 0.02
+try:  # the data pipeline's foot model (same numbers)
+    from physmodpo_core.data.retarget import ANKLE_SOLE_HEIGHT as _ANKLE_SOLE, TOE_SOLE_HEIGHT as _TOE_SOLE
+except ImportError:  # pragma: no cover
+    pass
+
+#: Upper-body keypoints and the keypoint their target hangs from.
+_UPPER_PARENT = {"spine1": "pelvis", "spine3": "pelvis", "neck": "pelvis", "head": "pelvis",
+                 "left_shoulder": "pelvis", "right_shoulder": "pelvis",
+                 "left_elbow": "left_shoulder", "right_elbow": "right_shoulder",
+                 "left_wrist": "left_elbow", "right_wrist": "right_elbow",
+                 "left_hand": "left_wrist", "right_hand": "right_wrist"}
+#: Position weights per SMPL joint (default 1).
+_POS_W = {"pelvis": 2.0, "left_ankle": 3.0, "right_ankle": 3.0, "left_foot": 1.0, "right_foot": 1.0,
+          "left_hip": 0.5, "right_hip": 0.5, "spine1": 0.3}
+_STANCE_W = 5.0  # multiplies foot weights in stance
+
+
+def _smooth_runs(c: np.ndarray, min_len: int = 3) -> np.ndarray:
+    c = c.copy()
+    t = 0
+    while t < len(c):
+        if c[t]:
+            e = t
+            while e < len(c) and c[e]:
+                e += 1
+            if e - t < min_len:
+                c[t:e] = False
+            t = e
+        else:
+            t += 1
+    return c
+
+
+def foot_contacts(positions: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 2) bool stance flags (left, right) of an SMPL motion's joint positions (T, 24, 3)."""
+    from physmodpo_core.skeleton import SMPL_JOINTS
+
+    J = {n: i for i, n in enumerate(SMPL_JOINTS)}
+    out = np.zeros((positions.shape[0], 2), dtype=bool)
+    for k, s in enumerate(("left", "right")):
+        a, t = positions[:, J[f"{s}_ankle"]], positions[:, J[f"{s}_foot"]]
+        h = np.minimum(a[:, 2] - _ANKLE_SOLE, t[:, 2] - _TOE_SOLE)
+        mid = 0.5 * (a + t)
+        v = np.gradient(mid, axis=0) * fps if len(mid) > 1 else np.zeros_like(mid)
+        out[:, k] = _smooth_runs((h < CONTACT_HEIGHT) & (np.linalg.norm(v, axis=1) < CONTACT_SPEED))
+    return out
+
+
+def _runs(c: np.ndarray):
+    t = 0
+    while t < len(c):
+        if c[t]:
+            e = t
+            while e < len(c) and c[e]:
+                e += 1
+            yield t, e
+            t = e
+        else:
+            t += 1
+
+
+def _yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _robot_points(robot, model, data):
+    """SMPL joint -> (kind, id, rest world position at qpos0) for every matched point."""
+    import mujoco
+
+    data.qpos[:] = model.qpos0
+    mujoco.mj_kinematics(model, data)
+    pts = {}
+    for smpl, body in robot.keypoints.items():
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        pts[smpl] = ("body", body, b, np.array(data.xpos[b]))
+    for smpl, site in robot.spec.ik_points.items():
+        s = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+        pts[smpl] = ("site", site, s, np.array(data.site_xpos[s]))
+    return pts
+
+
+def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = FIRST_ITERS,
+                      solver: str = "daqp", posture_cost: float = 0.02):
+    """Retarget an SMPL :class:`~physmodpo_core.types.Motion` to ``robot`` (a :class:`._robot.RobotEmbodiment`).
+
+    Returns the robot motion at 30 fps with ``extras["qpos"]`` (T, nq) and
+    ``extras["foot_contact"]`` (T, 2), and ``meta`` holding ``retarget_error_m``,
+    ``retarget_scale``, ``joint_limit_hits`` (frames x joints within 1e-3 rad of a
+    limit), ``retarget_seconds``, ``retarget_robot``.
+    """
+    import time
+
+    import mink
+    import mujoco
+
+    from physmodpo_core.rotations import matrix_to_quat
+    from physmodpo_core.skeleton import SMPL_JOINTS
+    from physmodpo_core.types import CANONICAL_FPS
+
+    t0 = time.perf_counter()
+    if tuple(motion.skeleton.joint_names) != SMPL_JOINTS:
+        raise ValueError(f"motion {motion.name!r} is on skeleton {motion.skeleton.name!r}; "
+                         f"{robot.name} retargets SMPL motions only")
+    motion = motion.resample(CANONICAL_FPS)
+    P, R = motion.positions, motion.world_rotations
+    T = motion.n_frames
+    J = {n: i for i, n in enumerate(SMPL_JOINTS)}
+    model = robot.ik_model
+    data = mujoco.MjData(model)
+    pts = _robot_points(robot, model, data)
+    smpl_rest = motion.skeleton.rest_positions()
+
+    def rlen(a, b):
+        return float(np.linalg.norm(pts[a][3] - pts[b][3]))
+
+    def hlen(a, b):
+        return float(np.linalg.norm(smpl_rest[J[a]] - smpl_rest[J[b]]))
+
+    legs = [(s + "_hip", s + "_knee") for s in ("left", "right")] + [(s + "_knee", s + "_ankle") for s in ("left", "right")]
+    scale = sum(rlen(a, b) for a, b in legs) / sum(hlen(a, b) for a, b in legs)
+
+    # ---------------------------------------------------------------- position targets
+    names = [n for n in SMPL_JOINTS if n in pts]
+    targ = {}
+    for n in names:
+        if n not in _UPPER_PARENT:
+            targ[n] = scale * P[:, J[n]]
+    for n in names:  # SMPL_JOINTS order puts parents first
+        if n in _UPPER_PARENT:
+            par = _UPPER_PARENT[n]
+            while par not in pts:
+                par = _UPPER_PARENT.get(par, "pelvis")
+            ratio = rlen(n, par) / max(hlen(n, par), 1e-6)
+            targ[n] = targ[par] + ratio * (P[:, J[n]] - P[:, J[par]])
+    # feet: sole heights
+    sole_z = {f: float(np.min(robot.sole_points[f][:, 2])) for f in robot.feet}
+    side_foot = {}
+    for s in ("left", "right"):
+        foot = robot.keypoints.get(f"{s}_ankle")
+        side_foot[s] = foot
+        ankle_h = -sole_z[foot]  # robot foot origin above its sole (rest frames world-aligned)
+        targ[f"{s}_ankle"] = targ[f"{s}_ankle"] + np.array([0, 0, ankle_h - scale * _ANKLE_SOLE])
+        if f"{s}_foot" in targ:
+            toe_h = float(pts[f"{s}_foot"][3][2] - pts[f"{s}_ankle"][3][2]) + ankle_h
+            targ[f"{s}_foot"] = targ[f"{s}_foot"] + np.array([0, 0, toe_h - scale * _TOE_SOLE])
+    contacts = foot_contacts(P, motion.fps)
+
+    # ---------------------------------------------------------------- orientation targets
+    rest_rot = {}
+    data.qpos[:] = model.qpos0
+    mujoco.mj_kinematics(model, data)
+    for body in {robot.keypoints["pelvis"], robot.spec.torso or robot.keypoints["pelvis"], *side_foot.values()}:
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        rest_rot[body] = np.array(data.xmat[b]).reshape(3, 3)
+    orient = {robot.keypoints["pelvis"]: R[:, J["pelvis"]] @ rest_rot[robot.keypoints["pelvis"]]}
+    if robot.spec.torso:
+        orient[robot.spec.torso] = R[:, J["spine3"]] @ rest_rot[robot.spec.torso]
+    foot_w = {s: np.ones(T) for s in ("left", "right")}
+    for k, s in enumerate(("left", "right")):
+        foot = side_foot[s]
+        orient[foot] = R[:, J[f"{s}_ankle"]] @ rest_rot[foot]
+        toe_key = f"{s}_foot"
+        for a, e in _runs(contacts[:, k]):
+            d = (P[a:e, J[f"{s}_foot"]] - P[a:e, J[f"{s}_ankle"]])[:, :2].mean(axis=0)
+            yaw = float(np.arctan2(d[1], d[0]))
+            flat = _yaw_matrix(yaw) @ rest_rot[foot]
+            orient[foot][a:e] = flat
+            mean_a = targ[f"{s}_ankle"][a:e].mean(axis=0)
+            mean_a[2] = -sole_z[foot]
+            # the toe target follows the flat foot so the two agree
+            if toe_key in targ:
+                site_rest = pts[toe_key][3] - pts[f"{s}_ankle"][3]
+                targ[toe_key][a:e] = mean_a + _yaw_matrix(yaw) @ site_rest
+            targ[f"{s}_ankle"][a:e] = mean_a
+            foot_w[s][a:e] = _STANCE_W
+
+    # ---------------------------------------------------------------- mink problem
+    cfg = mink.Configuration(model)
+    tasks, updates = [], []
+    for n in names:
+        kind, frame, _, _ = pts[n]
+        body_orient = orient.get(frame) if kind == "body" else None
+        ocost = 0.0
+        if body_orient is not None:
+            ocost = 1.0 if frame in side_foot.values() else 0.5
+        task = mink.FrameTask(frame, kind, position_cost=_POS_W.get(n, 1.0), orientation_cost=ocost,
+                              lm_damping=1.0)
+        tasks.append(task)
+        side = n.split("_")[0] if n.endswith(("_ankle", "_foot")) else None
+        updates.append((task, n, body_orient, side, _POS_W.get(n, 1.0), ocost))
+    for frame in orient:  # oriented bodies without a position keypoint (e.g. a torso on no SMPL joint)
+        if frame not in {pts[n][1] for n in names}:
+            task = mink.FrameTask(frame, "body", position_cost=0.0, orientation_cost=0.5, lm_damping=1.0)
+            tasks.append(task)
+            updates.append((task, None, orient[frame], None, 0.0, 0.5))
+    posture = mink.PostureTask(model, cost=posture_cost)
+    rest = robot.rest_qpos()
+    posture.set_target(rest)
+    tasks.append(posture)
+    limits = [mink.ConfigurationLimit(model)]
+
+    q = rest.copy()
+    q[:3] = targ["pelvis"][0]
+    q[3:7] = matrix_to_quat(orient[robot.keypoints["pelvis"]][0])
+    cfg.update(q)
+    qpos = np.zeros((T, model.nq))
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    for t in range(T):
+        for task, n, ori, side, pw, ow in updates:
+            rot = ori[t] if ori is not None else np.eye(3)
+            pos = targ[n][t] if n is not None else np.zeros(3)
+            task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(rot), pos))
+            if side is not None:
+                w = foot_w[side][t]
+                task.set_position_cost(pw * w)
+                if ow:
+                    task.set_orientation_cost(ow * w)
+        for _ in range(first_iters if t == 0 else iters):
+            vel = mink.solve_ik(cfg, tasks, 1.0, solver, damping=1e-3, limits=limits)
+            cfg.integrate_inplace(vel, 1.0)
+        qt = np.array(cfg.q)
+        qt[7:] = np.clip(qt[7:], lo, hi)
+        qpos[t] = qt
+
+    # ---------------------------------------------------------------- ground shift
+    low, kp_pos = _sole_heights_and_points(robot, model, data, qpos, pts, names)
+    stance = contacts.any(axis=1)
+    frames = np.arange(T)
+    if stance.any():
+        shift = np.interp(frames, frames[stance], low[stance])
+    else:
+        shift = np.full(T, float(low.min()))
+    shift = np.minimum(shift, low)
+    qpos[:, 2] -= shift
+    kp_pos[..., 2] -= shift[:, None]
+    err = np.mean([np.linalg.norm(kp_pos[:, i] - targ[n], axis=1).mean() for i, n in enumerate(names)])
+    hits = int(np.sum((qpos[:, 7:] <= lo + 1e-3) | (qpos[:, 7:] >= hi - 1e-3)))
+    out = robot.qpos_to_motion(qpos, CANONICAL_FPS, name=motion.name)
+    meta = dict(motion.meta)
+    meta.update(retarget_error_m=float(err), retarget_scale=float(scale), joint_limit_hits=hits,
+                retarget_seconds=time.perf_counter() - t0, retarget_robot=robot.name, source_skeleton="smpl")
+    return out.replace(meta=meta, extras={"qpos": qpos, "foot_contact": contacts})
+
+
+def _sole_heights_and_points(robot, model, data, qpos, pts, names):
+    """Lowest sole-point height per frame (T,), and the matched points' world positions (T, K, 3)."""
+    import mujoco
+
+    T = qpos.shape[0]
+    low = np.zeros(T)
+    kp = np.zeros((T, len(names), 3))
+    fids = [(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f), robot.sole_points[f]) for f in robot.feet]
+    for t in range(T):
+        data.qpos[:] = qpos[t]
+        mujoco.mj_kinematics(model, data)
+        z = np.inf
+        for b, sp in fids:
+            w = data.xpos[b] + sp @ data.xmat[b].reshape(3, 3).T
+            z = min(z, float(w[:, 2].min()))
+        low[t] = z
+        for i, n in enumerate(names):
+            kind, _, idx, _ = pts[n]
+            kp[t, i] = data.xpos[idx] if kind == "body" else data.site_xpos[idx]
+    return low, kp
+
+
+# ---------------------------------------------------------------------------- export
+
+
+def _atomic_write(path: str, write) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=os.path.splitext(path)[1], dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _qpos_of(motion_or_qpos) -> np.ndarray:
+    if hasattr(motion_or_qpos, "extras"):
+        return np.asarray(motion_or_qpos.extras["qpos"], dtype=np.float64)
+    return np.atleast_2d(np.asarray(motion_or_qpos, dtype=np.float64))
+
+
+def write_csv(path: str, motion_or_qpos) -> int:
+    """Write a Unitree-style CSV (no header; ``x y z qx qy qz qw joints...`` per frame); returns the column count."""
+    q = _qpos_of(motion_or_qpos)
+    quat = q[:, 3:7]
+    rows = np.concatenate([q[:, :3], quat[:, 1:4], quat[:, :1], q[:, 7:]], axis=1)
+    _atomic_write(path, lambda p: np.savetxt(p, rows, delimiter=",", fmt="%.9g"))
+    return rows.shape[1]
+
+
+def read_csv(path: str) -> np.ndarray:
+    """Read a CSV written by :func:`write_csv` back as MuJoCo qpos (T, nq) (quaternion w, x, y, z)."""
+    rows = np.atleast_2d(np.loadtxt(path, delimiter=","))
+    q = np.empty_like(rows)
+    q[:, :3] = rows[:, :3]
+    q[:, 3] = rows[:, 6]
+    q[:, 4:7] = rows[:, 3:6]
+    q[:, 7:] = rows[:, 7:]
+    return q
+
+
+def write_npz(path: str, motion_or_qpos, *, fps: float = 30.0, joint_names=()) -> None:
+    """Write ``qpos`` (T, nq), ``fps``, ``joint_names``, ``base_pos`` (T, 3), ``base_quat_xyzw`` (T, 4)."""
+    q = _qpos_of(motion_or_qpos)
+    fps = float(getattr(motion_or_qpos, "fps", fps))
+
+    def save(p):
+        with open(p, "wb") as f:
+            np.savez(f, qpos=q, fps=np.float64(fps), joint_names=np.array(list(joint_names), dtype=str),
+                     base_pos=q[:, :3], base_quat_xyzw=np.concatenate([q[:, 4:7], q[:, 3:4]], axis=1))
+
+    _atomic_write(path, save)
+
+
+def read_npz(path: str) -> dict:
+    """Read a file written by :func:`write_npz` (``qpos``, ``fps``, ``joint_names`` ...)."""
+    with np.load(path, allow_pickle=False) as z:
+        out = {k: z[k] for k in z.files}
+    out["fps"] = float(out["fps"])
+    out["joint_names"] = tuple(str(n) for n in out["joint_names"])
+    return out
