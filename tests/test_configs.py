@@ -8,9 +8,9 @@ from physmodpo_core.registry import get_registry
 from physmodpo_core.spec import load_spec, resolve_spec
 
 CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs").rglob("*.yaml"))
-# Plugins whose issues have not landed yet (tracker: issue 3; loop: issue 4; text-to-motion: issue 5).
+# Plugins whose issues have not landed yet (loop: issue 4; text-to-motion: issue 5).
 # Remove a name here when its plugin lands: the test then requires the specs to resolve fully.
-PENDING = {("generator", "omnicontrol"), ("generator", "motionstreamer"), ("tracker", "mujoco-wbc"),
+PENDING = {("generator", "omnicontrol"), ("generator", "motionstreamer"),
            ("reward", "track"), ("reward", "slide"), ("reward", "m2t"), ("reward", "control"),
            ("selector", "dominance")}
 

@@ -1,0 +1,194 @@
+"""Shared machinery of the physics trackers: reference preparation, contact schedules,
+failure detection and result assembly. Simulator-neutral where it can be; the MuJoCo
+model of the embodiment is the common description of the body.
+
+A tracker episode:
+
+1. :class:`Reference` turns the kinematic motion into generalised positions, cleaned
+   (hinge angles unwrapped and kept inside the joint ranges, lightly smoothed) and
+   differentiated to velocities and accelerations, interpolated at any time;
+2. :func:`foot_contacts_from_reference` gives, per foot body and frame, whether the
+   reference has that foot planted;
+3. the controller runs; :class:`FailureMonitor` ends the episode early on a fall, a
+   NaN, divergence or a tracking error beyond the bound, with a reason;
+4. :func:`assemble_result` samples the realised state at the reference's frame times
+   into a :class:`~physmodpo_core.types.TrackResult` with per-frame diagnostics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rotations import quat_normalize, quat_slerp
+from .types import Condition, Motion, TrackResult
+
+__all__ = ["Reference", "foot_contacts_from_reference", "FailureMonitor", "assemble_result",
+           "body_position_error", "gaussian_smooth"]
+
+
+def gaussian_smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """Gaussian smoothing along axis 0 with edge replication (no-op for sigma <= 0)."""
+    if sigma_frames <= 0 or x.shape[0] < 3:
+        return np.array(x, dtype=np.float64)
+    r = int(np.ceil(3 * sigma_frames))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_frames) ** 2)
+    k /= k.sum()
+    pad = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)])
+    out = np.zeros_like(x, dtype=np.float64)
+    for i, w in enumerate(k):
+        out += w * pad[i:i + x.shape[0]]
+    return out
+
+
+class Reference:
+    """A kinematic reference as MuJoCo generalised coordinates, interpolated in time.
+
+    Args:
+        embodiment: provides ``motion_to_qpos`` and ``joint_limits``.
+        model: the embodiment's compiled ``mujoco.MjModel`` (for ``mj_differentiatePos``).
+        motion: the reference on ``embodiment.skeleton`` (any frame rate).
+        smooth_s: standard deviation (s) of the Gaussian smoothing before differentiation.
+        limit_margin: radians kept inside each joint range.
+    """
+
+    def __init__(self, embodiment, model, motion: Motion, smooth_s: float = 0.04, limit_margin: float = 0.02):
+        import mujoco
+
+        self.motion = motion
+        self.fps = float(motion.fps)
+        q = np.array(embodiment.motion_to_qpos(motion), dtype=np.float64)
+        raw_q = q.copy()
+        q[:, 7:] = np.unwrap(q[:, 7:], axis=0)
+        lim = np.asarray(embodiment.joint_limits, dtype=np.float64)
+        lo, hi = lim[:, 0] + limit_margin, lim[:, 1] - limit_margin
+        # an unwrapped angle that left (-pi, pi] may still be inside the range modulo 2 pi
+        q[:, 7:] = np.clip(q[:, 7:], lo, hi)
+        self.limit_clipped = float(np.mean(np.abs(q[:, 7:] - np.unwrap(raw_q[:, 7:], axis=0)) > 1e-9))
+        sig = smooth_s * self.fps
+        quat = q[:, 3:7].copy()
+        for t in range(1, len(quat)):  # sign continuity before averaging
+            if np.dot(quat[t], quat[t - 1]) < 0:
+                quat[t] = -quat[t]
+        q[:, :3] = gaussian_smooth(q[:, :3], sig)
+        q[:, 3:7] = quat_normalize(gaussian_smooth(quat, sig))
+        q[:, 7:] = gaussian_smooth(q[:, 7:], sig)
+        n, nv = q.shape[0], model.nv
+        v = np.zeros((n, nv))
+        dt = 1.0 / self.fps
+        tmp = np.zeros(nv)
+        for t in range(n):
+            a, b = max(t - 1, 0), min(t + 1, n - 1)
+            if a == b:
+                continue
+            mujoco.mj_differentiatePos(model, tmp, (b - a) * dt, q[a], q[b])
+            v[t] = tmp
+        acc = np.zeros((n, nv))
+        if n > 2:
+            acc[1:-1] = (v[2:] - v[:-2]) / (2 * dt)
+            acc[0], acc[-1] = acc[1], acc[-2]
+        self.qpos, self.qvel, self.qacc = q, v, acc
+        self.duration = (n - 1) / self.fps
+
+    @property
+    def n_frames(self) -> int:
+        return self.qpos.shape[0]
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(qpos, qvel, qacc) at time ``t`` seconds (clamped to the clip)."""
+        u = float(np.clip(t * self.fps, 0.0, self.n_frames - 1))
+        i0 = int(np.floor(u))
+        i1 = min(i0 + 1, self.n_frames - 1)
+        w = u - i0
+        q = (1 - w) * self.qpos[i0] + w * self.qpos[i1]
+        q[3:7] = quat_slerp(self.qpos[i0, 3:7], self.qpos[i1, 3:7], w)
+        return q, (1 - w) * self.qvel[i0] + w * self.qvel[i1], (1 - w) * self.qacc[i0] + w * self.qacc[i1]
+
+
+def foot_contacts_from_reference(sole_heights: np.ndarray, sole_speeds: np.ndarray, height: float = 0.035,
+                                 speed: float = 0.6) -> np.ndarray:
+    """(T, F) planted flags: the foot body's lowest sole point is low and the body slow.
+
+    ``sole_heights`` (T, F) lowest sole-point height per foot body; ``sole_speeds`` (T, F)
+    horizontal speed of the body. Isolated one-frame flickers are removed.
+    """
+    c = (sole_heights < height) & (sole_speeds < speed)
+    if c.shape[0] >= 3:
+        c[1:-1] |= c[:-2] & c[2:]
+        c[1:-1] &= c[:-2] | c[2:]
+    return c
+
+
+def body_position_error(sim_positions: np.ndarray, ref_positions: np.ndarray) -> np.ndarray:
+    """Per-frame mean over bodies of the global position error (PHC style), metres."""
+    return np.linalg.norm(np.asarray(sim_positions) - np.asarray(ref_positions), axis=-1).mean(-1)
+
+
+@dataclass
+class FailureMonitor:
+    """Ends an episode early, with a reason.
+
+    Attributes:
+        max_error: bound (m) on the per-frame mean body position error.
+        min_root_height: the root may sink at most this far below the reference's root height (m).
+        max_tilt: radians between the root's up axis and the reference root's up axis.
+        ground_clearance: a non-foot body touching the floor counts as a fall unless the
+            reference has that body within this height of the floor (rolls, crawls, get-ups).
+    """
+
+    max_error: float = 0.5
+    min_root_height: float = 0.35
+    max_tilt: float = 1.2
+    ground_clearance: float = 0.15
+    reason: str = ""
+    frame: int = -1
+    history: list = field(default_factory=list)
+
+    def check_state(self, qpos: np.ndarray, qvel: np.ndarray, frame: int) -> bool:
+        """False (with ``reason``) on NaN or divergence."""
+        if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
+            return self._fail("nan", frame)
+        if np.abs(qvel).max() > 1e3 or np.abs(qpos[:3]).max() > 1e3:
+            return self._fail("divergence", frame)
+        return True
+
+    def check_pose(self, root_z: float, ref_root_z: float, up: np.ndarray, ref_up: np.ndarray, error: float,
+                   bad_contact: str, frame: int) -> bool:
+        """False (with ``reason``) on a fall or a tracking error beyond :attr:`max_error`."""
+        if bad_contact:
+            return self._fail(f"fall: {bad_contact} touched the floor", frame)
+        if root_z < ref_root_z - self.min_root_height:
+            return self._fail("fall: root height", frame)
+        if np.arccos(np.clip(np.dot(up, ref_up), -1.0, 1.0)) > self.max_tilt:
+            return self._fail("fall: orientation", frame)
+        if error > self.max_error:
+            return self._fail("tracking_error", frame)
+        return True
+
+    def _fail(self, reason: str, frame: int) -> bool:
+        self.reason, self.frame = reason, frame
+        return False
+
+
+def assemble_result(embodiment, reference: Motion, qpos_frames: list[np.ndarray], diagnostics: dict,
+                    monitor: FailureMonitor, info: dict, assist_impulse: float = 0.0,
+                    condition: Condition | None = None) -> TrackResult:
+    """Build the TrackResult from the realised generalised positions sampled at frame times.
+
+    ``diagnostics`` holds per-frame lists (as long as ``qpos_frames``). ``body_pos_error``
+    is added here against the raw reference positions.
+    """
+    success = not monitor.reason
+    if not qpos_frames:
+        qpos_frames = [embodiment.motion_to_qpos(reference.slice(0, 1))[0]]
+    q = np.array(qpos_frames)
+    realised = embodiment.qpos_to_motion(q, reference.fps)
+    realised = realised.replace(name=reference.name, meta={**reference.meta, "tracked": True},
+                                extras={"qpos": q})
+    n = realised.n_frames
+    diag = {k: np.asarray(v)[:n] for k, v in diagnostics.items()}
+    diag["body_pos_error"] = body_position_error(realised.positions, reference.positions[:n])
+    return TrackResult(reference=reference, motion=realised, success=success, failure_reason=monitor.reason,
+                       failure_frame=monitor.frame if not success else -1, diagnostics=diag,
+                       assist_impulse=float(assist_impulse), info=info)

@@ -1,0 +1,393 @@
+"""``mujoco-wbc`` and ``mujoco-hover``: whole-body tracking in MuJoCo, no training needed.
+
+The body is moved by joint torques only, within the embodiment's torque limits (the
+actuators' force range); contacts and friction come from MuJoCo. The controller is
+:class:`~physmodpo_plugins.trackers._wbc.WholeBodyController`; reference state
+initialisation from the first frame; the control and physics rates are params.
+
+Status (work in progress, issue 3): the controller holds static and slow poses (the
+contract checks), but on real walking clips the body tips over within about a second:
+a reactive, instantaneous controller cannot recover once the reference's centre of
+pressure sits at the edge of the support foot. A short balance lookahead is the next
+step; until then this tracker is not fit for the training loop.
+
+``mujoco-hover`` is the masked mode (the HOVER / MaskedMimic role): it follows only the
+controlled targets of the condition (joint positions at given frames) with Cartesian tasks
+and otherwise keeps its balance, holding the reference's posture loosely.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from physmodpo_core import hookimpl
+
+__all__ = ["WBCParams", "MujocoWBC", "prepare_model"]
+
+
+@dataclass(frozen=True)
+class WBCParams:
+    """Params of the whole-body trackers (MuJoCo and PyBullet share them)."""
+
+    physics_hz: int = 480  #: simulation rate
+    control_hz: int = 60  #: controller rate; physics_hz must be a multiple of it
+    smooth_s: float = 0.08  #: reference smoothing before differentiation, seconds
+    root_freq: float = 8.0  #: root feedback natural frequency, rad/s
+    joint_freq: float = 12.0
+    foot_freq: float = 10.0
+    target_freq: float = 8.0  #: masked mode: controlled-target feedback
+    w_root: float = 10.0
+    w_joint: float = 1.0
+    w_foot: float = 30.0
+    w_target: float = 30.0
+    mu: float = 0.7  #: friction coefficient the controller plans with (the floor's is higher)
+    ll_stiffness: float = 1.0  #: low-level joint PD stiffness, in torque limits per radian
+    ll_damping: float = 0.1  #: low-level joint PD damping, seconds (kd = ll_damping * kp)
+    contact_height: float = 0.035  #: reference foot planted below this sole height, m
+    contact_speed: float = 0.6  #: ... and slower than this, m/s
+    max_error: float = 0.5  #: episode ends when the mean body error exceeds this, m
+    masked: bool = False  #: follow only the condition's controlled targets
+    posture_weight: float = 0.1  #: masked mode: weight of the reference posture relative to w_joint
+
+    def __post_init__(self):
+        if self.physics_hz <= 0 or self.control_hz <= 0 or self.physics_hz % self.control_hz:
+            raise ValueError("physics_hz must be a positive multiple of control_hz")
+        if self.max_error <= 0 or self.mu <= 0:
+            raise ValueError("max_error and mu must be positive")
+
+
+def prepare_model(embodiment, params: WBCParams):
+    """The embodiment's MuJoCo model at the tracker's physics rate, actuators as torque-limited joint PD.
+
+    Each actuator becomes ``force = kp * ctrl - kp * q - kd * qdot`` clamped to the embodiment's
+    torque limit, integrated implicitly by MuJoCo; the controller writes ``ctrl`` so that the
+    force equals its torque plus a correction towards its predicted trajectory.
+    """
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(embodiment.mjcf())
+    model.opt.timestep = 1.0 / params.physics_hz
+    tau = np.asarray(embodiment.torque_limits, dtype=np.float64)
+    kp = params.ll_stiffness * tau
+    kd = params.ll_damping * kp
+    model.actuator_gaintype[:] = int(mujoco.mjtGain.mjGAIN_FIXED)
+    model.actuator_biastype[:] = int(mujoco.mjtBias.mjBIAS_AFFINE)
+    model.actuator_gainprm[:] = 0.0
+    model.actuator_biasprm[:] = 0.0
+    model.actuator_gainprm[:, 0] = kp
+    model.actuator_biasprm[:, 1] = -kp
+    model.actuator_biasprm[:, 2] = -kd
+    model.actuator_gear[:] = 0.0
+    model.actuator_gear[:, 0] = 1.0
+    model.actuator_ctrllimited[:] = 0
+    model.actuator_forcelimited[:] = 1
+    model.actuator_forcerange[:, 0] = -tau
+    model.actuator_forcerange[:, 1] = tau
+    return model, kp, kd
+
+
+def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_frames: float = 2.0,
+                        limit: float = 0.05) -> np.ndarray:
+    """(T,) vertical offsets that put the reference's planted feet on the floor frame by frame.
+
+    Where some foot is planted the offset cancels the lowest planted sole's height (capture
+    noise leaves feet hovering or sinking by a few cm); in between it is interpolated; the
+    result is smoothed and bounded by ``limit``.
+    """
+    from physmodpo_core.tracking import gaussian_smooth
+
+    t = np.arange(sole_heights.shape[0])
+    low = np.where(contact, sole_heights, np.inf).min(axis=1)
+    known = np.isfinite(low)
+    if not known.any():
+        return np.zeros(len(t))
+    off = np.interp(t, t[known], -low[known])
+    return np.clip(gaussian_smooth(off[:, None], smooth_frames)[:, 0], -limit, limit)
+
+
+class _Episode:
+    """State shared by the MuJoCo and PyBullet episode loops (simulator-neutral parts)."""
+
+    def __init__(self, embodiment, model, reference, condition, params: WBCParams):
+        import mujoco
+
+        from physmodpo_core.tracking import FailureMonitor, Reference, foot_contacts_from_reference
+
+        from ._wbc import ReferenceBodies, WBCGains, WholeBodyController
+
+        self.mj = mujoco
+        self.emb, self.model, self.p = embodiment, model, params
+        self.motion = reference  # what the errors are measured against
+        gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
+                         params.w_root, params.w_joint, params.w_foot, params.w_target, params.mu)
+        self.ctrl = WholeBodyController(embodiment, model, gains)
+        skel = embodiment.skeleton
+        body_of = getattr(embodiment, "body_of_joint", {}) or {}
+        self.body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_of.get(n, n))
+                         for n in skel.joint_names]
+        self.foot_joint = [skel.index(f) if f in skel.joint_names else None for f in embodiment.feet]
+        # reference foot contacts from the reference's own FK
+        ref_pos = reference.positions
+        heights = np.stack([self._ref_sole_heights(k) for k in range(len(embodiment.feet))], -1)
+        speeds = np.stack([np.linalg.norm(np.gradient(ref_pos[:, j, :2], axis=0) * reference.fps, axis=-1)
+                           if reference.n_frames > 1 else np.zeros(1) for j in self.foot_joint], -1)
+        self.ref_contact = foot_contacts_from_reference(heights, speeds, params.contact_height,
+                                                        params.contact_speed)
+        # the cleaned target: planted feet put exactly on the floor frame by frame
+        self.target = reference.replace(root_pos=reference.root_pos + np.c_[
+            np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
+        self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s)
+        self.foot_ref = [ReferenceBodies(self.target.positions[:, j], reference.fps) for j in self.foot_joint]
+        self.monitor = FailureMonitor(max_error=params.max_error)
+        self.floor_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == 0}
+        self.foot_body_set = set(self.ctrl.feet)
+        self.foot_index = {b: k for k, b in enumerate(self.ctrl.feet)}
+        self.ref_heights = ref_pos[..., 2]
+        # masked mode: controlled targets
+        self.targets = None
+        if params.masked:
+            if condition is None or not condition.has_control:
+                raise ValueError("masked tracking needs a condition with controlled targets")
+            self._prepare_targets(condition)
+
+    def _ref_sole_heights(self, k: int) -> np.ndarray:
+        """Lowest sole-point height of foot k over the reference frames."""
+        skel_j = self.foot_joint[k]
+        rot = self.motion.world_rotations[:, skel_j]
+        pos = self.motion.positions[:, skel_j]
+        pts = pos[:, None, :] + np.einsum("tij,pj->tpi", rot, self.ctrl.sole[k])
+        return pts[..., 2].min(-1)
+
+    def _prepare_targets(self, condition) -> None:
+        skel = self.emb.skeleton
+        keypoints = getattr(self.emb, "keypoints", {}) or {}
+        smpl_names = condition.targets.shape[1]
+        from physmodpo_core.skeleton import SMPL_JOINTS
+
+        names = SMPL_JOINTS if smpl_names == len(SMPL_JOINTS) else skel.joint_names
+        tasks = []
+        for j in np.nonzero(condition.mask.any(0))[0]:
+            body = keypoints.get(names[j], names[j])
+            bid = self.mj.mj_name2id(self.model, self.mj.mjtObj.mjOBJ_BODY, body)
+            if bid < 0:
+                continue
+            frames = np.nonzero(condition.mask[:, j])[0]
+            tasks.append((bid, frames, condition.targets[:, j], j))
+        self.targets = tasks
+        self.target_fps = condition.fps
+
+    def target_tasks(self, t: float, window: int = 3):
+        """Cartesian tasks for controlled targets near time t (masked mode)."""
+        out = []
+        if not self.targets:
+            return out
+        f = t * self.target_fps
+        for bid, frames, tgt, _ in self.targets:
+            k = int(np.argmin(np.abs(frames - f)))
+            if abs(frames[k] - f) <= window:
+                out.append((bid, tgt[frames[k]], np.zeros(3), np.zeros(3), self.p.w_target))
+        return out
+
+    def control_error(self, data, t: float) -> float:
+        errs = []
+        f = int(round(t * self.target_fps))
+        for bid, frames, tgt, _ in self.targets or ():
+            if f in set(frames.tolist()):
+                errs.append(np.linalg.norm(data.xpos[bid] - tgt[f]))
+        return float(np.mean(errs)) if errs else 0.0
+
+    def contacts(self, data, t: float) -> list[tuple[int, np.ndarray]]:
+        """The simulator's floor contacts on feet that the reference has planted: (body, point)."""
+        frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
+        out = []
+        model = self.model
+        for i in range(data.ncon):
+            c = data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            other = g2 if g1 in self.floor_geoms else g1 if g2 in self.floor_geoms else None
+            if other is None:
+                continue
+            b = int(model.geom_bodyid[other])
+            k = self.foot_index.get(b)
+            if k is not None and self.ref_contact[frame, k]:
+                out.append((b, np.array(c.pos)))
+        return out
+
+    def cart_tasks(self, data, t: float, contacts):
+        tasks = []
+        supporting = {b for b, _ in contacts}
+        for k, b in enumerate(self.ctrl.feet):
+            if b not in supporting:
+                pos, vel, acc = self.foot_ref[k].at(t)
+                tasks.append((b, pos, vel, acc, self.p.w_foot))
+        if self.p.masked:
+            tasks.extend(self.target_tasks(t))
+        return tasks
+
+    def bad_contact(self, data, frame: int) -> str:
+        """Name of a non-foot body touching the floor where the reference body is not near it."""
+        model = self.model
+        for i in range(data.ncon):
+            c = data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if g1 in self.floor_geoms:
+                other = g2
+            elif g2 in self.floor_geoms:
+                other = g1
+            else:
+                continue
+            b = int(model.geom_bodyid[other])
+            if b in self.foot_body_set:
+                continue
+            try:
+                j = self.body_ids.index(b)
+            except ValueError:
+                j = None
+            if j is not None and self.ref_heights[frame, j] < self.monitor.ground_clearance + 0.1:
+                continue
+            return self.mj.mj_id2name(model, self.mj.mjtObj.mjOBJ_BODY, b) or f"body {b}"
+        return ""
+
+    def check(self, data, frame: int, t: float) -> tuple[bool, float]:
+        """Failure checks at a frame time; returns (ok, body error)."""
+        from physmodpo_core.rotations import quat_to_matrix
+
+        if not self.monitor.check_state(data.qpos, data.qvel, frame):
+            return False, float("nan")
+        err = float(np.linalg.norm(data.xpos[self.body_ids] - self.motion.positions[frame], axis=-1).mean())
+        q_ref, _, _ = self.ref.at(t)
+        up = quat_to_matrix(data.qpos[3:7])[:, 2]
+        ref_up = quat_to_matrix(q_ref[3:7])[:, 2]
+        check_err = self.control_error(data, t) if self.p.masked else err
+        ok = self.monitor.check_pose(float(data.qpos[2]), float(q_ref[2]), up, ref_up, check_err,
+                                     self.bad_contact(data, frame), frame)
+        return ok, err
+
+    def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, s: float, h: float) -> np.ndarray:
+        """ctrl for the physics step starting ``s`` seconds into the control interval.
+
+        The actuators compute ``kp * (ctrl - q) - kd * qdot`` with the damping implicit (on the
+        step's end velocity), so this ctrl gives exactly ``tau`` while the body follows the
+        trajectory the controller predicted (``q0 + v0 s + qacc s^2 / 2``) and a PD correction
+        towards it otherwise.
+        """
+        d = self.ctrl.act_dof
+        a = qacc[d]
+        q_pred = q0 + v0 * s + 0.5 * a * s * s
+        v_next = v0 + a * (s + h)
+        return q_pred + (tau + kd * v_next) / kp
+
+
+class MujocoWBC:
+    """Whole-body tracker in MuJoCo (see the module docstring)."""
+
+    simulator = "mujoco"
+
+    def __init__(self, params: WBCParams | None = None, name: str = "mujoco-wbc"):
+        self.params = params or WBCParams()
+        self.name = name
+        self._models: dict[int, tuple] = {}
+
+    def _model(self, embodiment):
+        key = id(embodiment)
+        if key not in self._models:
+            self._models[key] = (embodiment,) + prepare_model(embodiment, self.params)
+        return self._models[key][1:]
+
+    def track(self, reference, embodiment, *, condition=None, seed: int = 0):
+        """Track ``reference`` on ``embodiment``; never raises for a bad motion (see the Tracker protocol)."""
+        from physmodpo_core.tracking import FailureMonitor, assemble_result
+        from physmodpo_core.types import TrackResult
+
+        t0 = time.perf_counter()
+        info = {"tracker": self.name, "simulator": self.simulator, "physics_hz": self.params.physics_hz,
+                "control_hz": self.params.control_hz, "seed": seed}
+        try:
+            return self._track(reference, embodiment, condition, info, t0)
+        except Exception as e:  # a tracker never crashes the loop
+            mon = FailureMonitor()
+            mon.reason, mon.frame = f"exception: {type(e).__name__}: {e}", 0
+            try:
+                return assemble_result(embodiment, reference, [], {}, mon, info)
+            except Exception:
+                return TrackResult(reference=reference, motion=reference.slice(0, 1), success=False,
+                                   failure_reason=mon.reason, failure_frame=0, info=info)
+
+    def _track(self, reference, embodiment, condition, info, t0):
+        import mujoco
+
+        from physmodpo_core.tracking import assemble_result
+
+        model, kp, kd = self._model(embodiment)
+        ep = _Episode(embodiment, model, reference, condition, self.params)
+        data = mujoco.MjData(model)
+        q0, v0, _ = ep.ref.at(0.0)
+        data.qpos[:] = q0
+        data.qvel[:] = v0
+        n_sub = self.params.physics_hz // self.params.control_hz
+        interval = 1.0 / self.params.control_hz
+        n_frames = reference.n_frames
+        duration = (n_frames - 1) / reference.fps
+        frames_q, diag = [], {"wrench_residual": [], "torque_saturation": [], "contacts": [], "sim_body_error": []}
+        next_frame = 0
+        step = 0
+        solve_time = 0.0
+        last = {}
+        while True:
+            t = step * interval
+            mujoco.mj_forward(model, data)
+            if t + 1e-9 >= next_frame / reference.fps:
+                ok, err = ep.check(data, next_frame, t)
+                if not ok:
+                    break
+                frames_q.append(data.qpos.copy())
+                diag["sim_body_error"].append(err)
+                diag["wrench_residual"].append(last.get("wrench_residual", 0.0))
+                diag["torque_saturation"].append(last.get("torque_saturation", 0.0))
+                diag["contacts"].append(last.get("n_contacts", 0))
+                next_frame += 1
+                if next_frame >= n_frames:
+                    break
+            if t > duration + 1e-9:
+                break
+            q_ref, v_ref, a_ref = ep.ref.at(t)
+            contacts = ep.contacts(data, t)
+            s0 = time.perf_counter()
+            tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts),
+                                             joint_weight=self._joint_weight(ep))
+            solve_time += time.perf_counter() - s0
+            last = cinfo
+            q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
+            h = model.opt.timestep
+            for k in range(n_sub):
+                data.ctrl[:] = ep.predicted_ctrl(q0, v0, tau, qacc, kp, kd, k * h, h)
+                mujoco.mj_step(model, data)
+            step += 1
+        info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
+                     "control_steps": step, "reference_limit_clipped": ep.ref.limit_clipped})
+        return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
+
+    def _joint_weight(self, ep):
+        if not self.params.masked:
+            return None
+        w = ep.ctrl.w_diag.copy()
+        w[6:] *= self.params.posture_weight  # the posture is only a loose preference
+        w[:3] *= 0.1  # the root goes where the controlled targets and balance take it
+        return w
+
+
+@hookimpl
+def physmodpo_register_trackers(register):
+    register("mujoco-wbc", factory=lambda p: MujocoWBC(p, "mujoco-wbc"), params=WBCParams,
+             summary="whole-body controller in MuJoCo: contact forces in friction cones, torque limits, no training")
+    register("mujoco-hover", factory=lambda p: MujocoWBC(_masked(p), "mujoco-hover"), params=WBCParams,
+             summary="masked whole-body tracking in MuJoCo: follows only the controlled targets, keeps balance")
+
+
+def _masked(p: WBCParams) -> WBCParams:
+    from dataclasses import replace
+
+    return replace(p, masked=True)
