@@ -6,7 +6,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from . import data, demo, plugins, spec
+from . import data, demo, plugins, retarget, spec, track
 
 app = typer.Typer(
     name="physmodpo",
@@ -19,6 +19,9 @@ app.add_typer(plugins.app, name="plugins")
 app.add_typer(spec.app, name="spec")
 app.add_typer(data.app, name="data")
 app.command("demo")(demo.demo)
+app.command("retarget")(retarget.retarget)
+app.command("track")(track.track)
+app.command("render")(track.render)
 
 
 def _version(value: bool) -> None:

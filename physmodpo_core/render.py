@@ -17,13 +17,16 @@ import numpy as np
 __all__ = ["render_motions", "side_by_side_mjcf"]
 
 _COLORS = ["0.85 0.55 0.35 1", "0.35 0.6 0.85 1", "0.45 0.8 0.45 1", "0.8 0.4 0.7 1"]
+_OVERLAY_REFERENCE = "0.8 0.8 0.8 0.35"
 
 
-def side_by_side_mjcf(mjcf: str, n: int) -> str:
+def side_by_side_mjcf(mjcf: str, n: int, colors: Sequence[str] | None = None) -> str:
     """An MJCF with ``n`` copies of the body of ``mjcf`` (prefixed ``c0_``, ``c1_`` ...), no actuators.
 
-    Copies are tinted differently and do not collide with each other.
+    Copies are tinted differently (``colors``: one ``"r g b a"`` per copy, default a fixed
+    palette) and do not collide with each other.
     """
+    palette = list(colors) if colors else _COLORS
     import xml.etree.ElementTree as ET
 
     root = ET.fromstring(mjcf)
@@ -41,7 +44,7 @@ def side_by_side_mjcf(mjcf: str, n: int) -> str:
                 if "name" in el.attrib:
                     el.attrib["name"] = f"c{i}_{el.attrib['name']}"
                 if el.tag == "geom":
-                    el.attrib["rgba"] = _COLORS[i % len(_COLORS)]
+                    el.attrib["rgba"] = palette[i % len(palette)]
                     el.attrib["contype"] = "0"
                     el.attrib["conaffinity"] = "0"
                 for key in ("material", "class"):
@@ -51,10 +54,13 @@ def side_by_side_mjcf(mjcf: str, n: int) -> str:
 
 
 def render_motions(embodiment, motions: Sequence, path: str | Path, *, width: int = 480, height: int = 360,
-                   spacing: float = 1.2, fps: float | None = None) -> Path:
+                   spacing: float = 1.2, fps: float | None = None, layout: str = "side") -> Path:
     """Render ``motions`` (on ``embodiment.skeleton``) side by side to ``path`` (.gif or .mp4).
 
-    The file is written atomically. Returns the path.
+    ``layout="overlay"`` puts every body at its own place in the world instead (no spacing):
+    the first motion (the reference) is drawn translucent grey, the others tinted opaque,
+    so a tracked motion can be seen against its reference. The file is written atomically.
+    Returns the path.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     import imageio.v2 as imageio
@@ -66,8 +72,14 @@ def render_motions(embodiment, motions: Sequence, path: str | Path, *, width: in
         raise ValueError(f"{path}: video must end in .gif or .mp4")
     if not motions:
         raise ValueError("no motions to render")
+    if layout not in ("side", "overlay"):
+        raise ValueError(f"layout must be 'side' or 'overlay', got {layout!r}")
     n = len(motions)
-    model = mujoco.MjModel.from_xml_string(side_by_side_mjcf(embodiment.mjcf(), n))
+    colors = None
+    if layout == "overlay":
+        spacing = 0.0
+        colors = [_OVERLAY_REFERENCE] + _COLORS[1:] + _COLORS[:1]
+    model = mujoco.MjModel.from_xml_string(side_by_side_mjcf(embodiment.mjcf(), n, colors))
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
     data = mujoco.MjData(model)

@@ -1,0 +1,279 @@
+"""``physmodpo track`` and ``physmodpo render``: realise motions in physics, and look at the result.
+
+``track`` reads motions (physmodpo motion datasets ``.npz``, BVH files through a joint map
+and the SMPL fit, or ``default`` for the embedded set), retargets them to the embodiment,
+tracks each with the tracker over ``--workers`` processes and writes, under ``--out``:
+``<index>_<clip>.npz`` per clip (:mod:`physmodpo_core.trackio`; clips whose file exists
+are not run again), ``summary.json``, and with ``--video N`` the first N results rendered
+reference-beside-tracked in ``videos/``. A table lists clip, frames, success, reason,
+mean / max body position error (cm) and wall seconds.
+
+``render`` turns a saved result (reference and tracked, side by side or overlaid) or a
+clip of a motion file into an ``.mp4`` or ``.gif``.
+
+Bad input: one ``error: ...`` line, exit code 2, nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Annotated, List, Optional
+
+import typer
+
+from .common import CLIError, domain_errors
+
+VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+def _first_line(e: Exception) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
+
+
+def _load_motions(inputs: list[str], split: Optional[str], bvh_map: str):
+    """Motions from dataset files, BVH files (fitted to SMPL) and ``default``, in input order."""
+    from physmodpo_core.data.dataset import load_default, load_motions
+
+    if not inputs:
+        raise CLIError("no inputs: give motion files (.npz, .bvh) or 'default'")
+    groups: list[list] = []
+    bvh: list[tuple[int, dict]] = []
+    for item in inputs:
+        if item == "default":
+            groups.append(load_default(split=split))
+            continue
+        path = Path(item)
+        if not path.is_file():
+            raise CLIError(f"{item}: no such file")
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            try:
+                groups.append(load_motions(path, split=split))
+            except (OSError, KeyError, ValueError) as e:
+                raise CLIError(f"{item}: cannot read motions ({_first_line(e)})") from None
+        elif suffix == ".bvh":
+            from physmodpo_core.data.joint_maps import bvh_targets
+
+            try:
+                clip = bvh_targets(path, bvh_map)
+            except (OSError, KeyError, ValueError, IndexError) as e:
+                raise CLIError(f"{item}: cannot read BVH ({_first_line(e)})") from None
+            bvh.append((len(groups), clip))
+            groups.append([])
+        else:
+            raise CLIError(f"{item}: not a motion file (.npz dataset or .bvh)")
+    if bvh:
+        from physmodpo_core.data.retarget import retarget_many
+
+        fitted = retarget_many([c for _, c in bvh])
+        for (g, _), (motion, _report) in zip(bvh, fitted):
+            groups[g].append(motion)
+    return [m for g in groups for m in g]
+
+
+def _plugins(tracker: str, embodiment: str, spec: Optional[Path]):
+    """(tracker name, raw params, embodiment name, raw params), validated against the registry."""
+    from physmodpo_core.params import params_to_dict, validate_params
+    from physmodpo_core.registry import get_registry
+
+    reg = get_registry()
+    if spec is not None:
+        from physmodpo_core.spec import load_spec, resolve_spec
+
+        resolved = resolve_spec(load_spec(spec))
+        if "tracker" not in resolved.plugins:
+            raise CLIError(f"{spec}: the spec has no tracker slot")
+        t_info, t_params = resolved.plugins["tracker"]
+        if "embodiment" in resolved.plugins:
+            e_info, e_params = resolved.plugins["embodiment"]
+        else:
+            e_info = reg.get("embodiment", embodiment)
+            e_params = validate_params(e_info.params, {}, where="--embodiment", plugin=embodiment)
+        return t_info.name, params_to_dict(t_params), e_info.name, params_to_dict(e_params)
+    reg.get("tracker", tracker)
+    reg.get("embodiment", embodiment)
+    return tracker, {}, embodiment, {}
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, default=str))
+    tmp.replace(path)
+
+
+def _row(result, wall: float) -> dict:
+    import numpy as np
+
+    err = np.asarray(result.diagnostics.get("body_pos_error", []), dtype=float)
+    return {"clip": result.reference.name, "frames": result.reference.n_frames,
+            "tracked_frames": result.motion.n_frames, "success": bool(result.success),
+            "reason": result.failure_reason, "failure_frame": int(result.failure_frame),
+            "mean_body_error_cm": float(100 * err.mean()) if err.size else float("nan"),
+            "max_body_error_cm": float(100 * err.max()) if err.size else float("nan"),
+            "wall_seconds": float(wall)}
+
+
+@domain_errors
+def track(
+    inputs: Annotated[List[str], typer.Argument(help="Motion datasets (.npz), BVH files, or 'default'.")],
+    tracker: Annotated[str, typer.Option("--tracker", help="Tracker plugin.")] = "mujoco-wbc",
+    embodiment: Annotated[str, typer.Option("--embodiment", help="Embodiment plugin.")] = "smpl",
+    spec: Annotated[Optional[Path], typer.Option("--spec", help="Take tracker (and embodiment) from a spec.")] = None,
+    workers: Annotated[int, typer.Option("--workers", help="Worker processes (1 = in this process).")] = 1,
+    out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("runs/track"),
+    split: Annotated[Optional[str], typer.Option("--split", help="Only clips of this split.")] = None,
+    limit: Annotated[Optional[int], typer.Option("--limit", help="At most this many clips.")] = None,
+    max_frames: Annotated[Optional[int], typer.Option("--max-frames", help="Cut clips to this many frames.")] = None,
+    video: Annotated[int, typer.Option("--video", help="Render the first N results to OUT/videos/.")] = 0,
+    bvh_map: Annotated[str, typer.Option("--bvh-map", help="Joint map for BVH inputs (bandai, cmu, MAP.yaml).")] =
+    "bandai",
+    seed: Annotated[int, typer.Option("--seed", help="Tracker seed.")] = 0,
+    resume: Annotated[bool, typer.Option("--resume/--no-resume", help="Keep results already in OUT.")] = True,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
+) -> None:
+    """Track motions in physics; write per-clip results, summary.json and a table."""
+    from physmodpo_core.executor import make_executor, result_filename, track_many, TrackTask
+    from physmodpo_core.registry import get_registry
+
+    if workers < 1:
+        raise CLIError(f"--workers must be at least 1, got {workers}")
+    if video < 0:
+        raise CLIError(f"--video must be non-negative, got {video}")
+    if limit is not None and limit <= 0:
+        raise CLIError(f"--limit must be positive, got {limit}")
+    if max_frames is not None and max_frames < 2:
+        raise CLIError(f"--max-frames must be at least 2, got {max_frames}")
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{out}: exists and is not a directory")
+    t_name, t_params, e_name, e_params = _plugins(tracker, embodiment, spec)
+    reg = get_registry()
+    emb = reg.create("embodiment", e_name, e_params)
+    reg.create("tracker", t_name, t_params)  # params are checked before anything is written
+    motions = _load_motions(list(inputs), split, bvh_map)
+    if limit is not None:
+        motions = motions[:limit]
+    if not motions:
+        raise CLIError("no motions to track" + (f" (split {split!r})" if split else ""))
+    if max_frames is not None:
+        motions = [m.slice(0, max_frames) for m in motions]
+    refs = []
+    for m in motions:
+        try:
+            refs.append(emb.retarget(m))
+        except (ValueError, KeyError) as e:
+            raise CLIError(f"{m.name}: cannot retarget to {e_name} ({_first_line(e)})") from None
+    tasks = [TrackTask.from_motion(r, tracker=t_name, tracker_params=t_params, embodiment=e_name,
+                                   embodiment_params=e_params, seed=seed) for r in refs]
+
+    out.mkdir(parents=True, exist_ok=True)
+    walls: dict[int, float] = {}
+
+    def on_result(i, result, resumed):
+        walls[i] = float(result.info.get("wall_seconds", float("nan")))
+
+    ex = make_executor("serial" if workers == 1 else "process", workers=workers)
+    t0 = time.perf_counter()
+    with ex:
+        results = track_many(tasks, ex, out_dir=out, progress=progress, resume=resume, on_result=on_result)
+    elapsed = time.perf_counter() - t0
+    rows = [_row(r, walls.get(i, float("nan"))) for i, r in enumerate(results)]
+    for i, row in enumerate(rows):
+        row["file"] = result_filename(i, tasks[i].name, len(tasks))
+
+    typer.echo(f"{'clip':<40} {'frames':>6} {'ok':>3} {'reason':<28} {'mean cm':>8} {'max cm':>8} {'wall s':>7}")
+    for row in rows:
+        typer.echo(f"{row['clip'][:40]:<40} {row['tracked_frames']:>3}/{row['frames']:<3} "
+                   f"{'yes' if row['success'] else 'no':>3} {row['reason'][:28]:<28} "
+                   f"{row['mean_body_error_cm']:>8.2f} {row['max_body_error_cm']:>8.2f} {row['wall_seconds']:>7.2f}")
+    n_ok = sum(r["success"] for r in rows)
+    summary = {"tracker": {"name": t_name, "params": t_params}, "embodiment": {"name": e_name, "params": e_params},
+               "workers": workers, "seed": seed, "clips": len(rows), "successes": n_ok,
+               "success_rate": n_ok / len(rows), "wall_seconds": elapsed,
+               "mean_body_error_cm": float(sum(r["mean_body_error_cm"] for r in rows) / len(rows)),
+               "rows": rows, "videos": []}
+    if video:
+        from physmodpo_core.render import render_motions
+
+        vdir = out / "videos"
+        vdir.mkdir(exist_ok=True)
+        for i, r in enumerate(results[:video]):
+            path = vdir / f"{Path(rows[i]['file']).stem}.mp4"
+            render_motions(emb, [r.reference, r.motion], path, width=320, height=240)
+            summary["videos"].append(str(path))
+    _write_json(out / "summary.json", summary)
+    typer.echo(f"{len(rows)} clips, {n_ok} tracked to the end ({100 * n_ok / len(rows):.0f}%), "
+               f"{elapsed:.1f} s with {workers} worker(s) -> {out}")
+
+
+@domain_errors
+def render(
+    source: Annotated[str, typer.Argument(help="A track result (.npz), a motion dataset (.npz) or 'default'.")],
+    out: Annotated[Path, typer.Option("--out", help="Video file (.mp4 or .gif).")] = Path("render.mp4"),
+    layout: Annotated[str, typer.Option("--layout", help="side (next to each other) or overlay.")] = "side",
+    clip: Annotated[Optional[str], typer.Option("--clip", help="Clip name or index in a motion file.")] = None,
+    embodiment: Annotated[Optional[str], typer.Option("--embodiment", help="Embodiment (default: the result's, "
+                                                                           "else smpl).")] = None,
+    max_frames: Annotated[Optional[int], typer.Option("--max-frames", help="Render at most this many frames.")] = None,
+    width: Annotated[int, typer.Option("--width")] = 480,
+    height: Annotated[int, typer.Option("--height")] = 360,
+) -> None:
+    """Render a saved track result (reference and tracked) or a motion clip to a video."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from physmodpo_core.registry import get_registry
+    from physmodpo_core.trackio import is_track_result_file, load_track_result
+
+    if out.suffix.lower() not in VIDEO_SUFFIXES:
+        raise CLIError(f"{out}: video must end in .mp4 or .gif")
+    if layout not in ("side", "overlay"):
+        raise CLIError(f"--layout must be 'side' or 'overlay', got {layout!r}")
+    if max_frames is not None and max_frames < 1:
+        raise CLIError(f"--max-frames must be positive, got {max_frames}")
+    if width < 16 or height < 16:
+        raise CLIError("--width and --height must be at least 16")
+    reg = get_registry()
+    path = Path(source)
+    if source != "default" and not path.is_file():
+        raise CLIError(f"{source}: no such file")
+    if source != "default" and is_track_result_file(path):
+        result = load_track_result(path)
+        name = embodiment or str(result.info.get("embodiment", "smpl"))
+        params = result.info.get("embodiment_params", {}) if embodiment is None else {}
+        emb = reg.create("embodiment", name, dict(params or {}))
+        motions = [result.reference, result.motion]
+    else:
+        from physmodpo_core.data.dataset import load_default, load_motions
+
+        if source == "default":
+            pool = load_default()
+        elif path.suffix.lower() == ".npz":
+            try:
+                pool = load_motions(path)
+            except (OSError, KeyError, ValueError) as e:
+                raise CLIError(f"{source}: neither a track result nor a motion dataset ({_first_line(e)})") from None
+        else:
+            raise CLIError(f"{source}: not a track result or motion dataset (.npz)")
+        if not pool:
+            raise CLIError(f"{source}: holds no clips")
+        if clip is None:
+            picked = pool[0]
+        elif clip.isdigit():
+            if int(clip) >= len(pool):
+                raise CLIError(f"--clip {clip}: {source} holds {len(pool)} clips")
+            picked = pool[int(clip)]
+        else:
+            found = [m for m in pool if m.name == clip]
+            if not found:
+                raise CLIError(f"--clip {clip!r}: no such clip in {source}")
+            picked = found[0]
+        emb = reg.create("embodiment", embodiment or "smpl", {})
+        motions = [emb.retarget(picked)]
+    if max_frames is not None:
+        motions = [m.slice(0, max_frames) for m in motions]
+    from physmodpo_core.render import render_motions
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    render_motions(emb, motions, out, width=width, height=height, layout=layout)
+    typer.echo(f"rendered {motions[0].name or 'motion'} ({len(motions)} bodies, {layout}) to {out}")
