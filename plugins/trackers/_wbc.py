@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scipy.optimize import nnls
+
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle, quat_to_matrix
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies"]
@@ -47,6 +49,10 @@ class WBCGains:
     mu: float = 0.7
     contact_damping: float = 20.0
     force_reg: float = 1e-4
+    com_freq: float = 6.0
+    cop_margin: float = 0.01
+    angmom_damping: float = 2.0
+    moment_scale: float = 0.1
 
 
 class ReferenceBodies:
@@ -75,6 +81,51 @@ def _full_inertia(mj, model, data, out: np.ndarray) -> None:
         mj.mj_fullM(model, data, out)
     except TypeError:
         mj.mj_fullM(model, out, data.qM)
+
+
+def _clamp_to_polygon(p: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
+    """The point of the convex hull of ``pts`` (shrunk by ``margin`` towards its centroid) nearest ``p``."""
+    centre = pts.mean(axis=0)
+    if len(pts) == 1:
+        return pts[0].copy()
+    # convex hull (monotone chain)
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    P = pts[order]
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for q in P:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 0:
+            lower.pop()
+        lower.append(q)
+    for q in P[::-1]:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 0:
+            upper.pop()
+        upper.append(q)
+    hull = np.array(lower[:-1] + upper[:-1])
+    # shrink towards the centroid
+    span = np.linalg.norm(hull - centre, axis=1, keepdims=True)
+    hull = centre + (hull - centre) * np.maximum(span - margin, 0.25 * span) / np.maximum(span, 1e-9)
+    if len(hull) < 3:
+        a, b = hull[0], hull[-1]
+        ab = b - a
+        t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
+        return a + t * ab
+    inside = all(cross(hull[i], hull[(i + 1) % len(hull)], p) >= 0 for i in range(len(hull)))
+    if inside:
+        return p.copy()
+    best, best_d = None, np.inf
+    for i in range(len(hull)):
+        a, b = hull[i], hull[(i + 1) % len(hull)]
+        ab = b - a
+        t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
+        q = a + t * ab
+        d = np.linalg.norm(p - q)
+        if d < best_d:
+            best, best_d = q, d
+    return best
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
@@ -122,6 +173,9 @@ class WholeBodyController:
         self.kp_r, self.kd_r = kr ** 2, 2 * gains.damping_ratio * kr
         kf = gains.foot_freq
         self.kp_f, self.kd_f = kf ** 2, 2 * gains.damping_ratio * kf
+        kc = gains.com_freq
+        self.kp_c, self.kd_c = kc ** 2, 2 * gains.damping_ratio * kc
+        self.mass = float(model.body_subtreemass[1])
         kt = gains.target_freq
         self.kp_t, self.kd_t = kt ** 2, 2 * gains.damping_ratio * kt
         self.w_diag = np.r_[np.full(6, gains.w_root), np.full(self.nv - 6, gains.w_joint)]
@@ -139,6 +193,51 @@ class WholeBodyController:
             return np.vstack([self.jacp, self.jacr]), np.vstack([self.jdp, self.jdr]) @ data.qvel
         return self.jacp.copy(), self.jdp @ data.qvel
 
+    def _centroidal_forces(self, data, G_cols, contacts, com_ref):
+        """Contact forces that move the centre of mass as a balance law says.
+
+        The desired CoM acceleration is PD feedback towards the reference CoM plus its
+        acceleration; the centre of pressure it implies (linear inverted pendulum) is clamped
+        into the support polygon of the contact points and the horizontal force into the
+        friction cone, so the wrench is always one the feet can give; the angular momentum
+        about the CoM is damped. Friction-pyramid coefficients realise that wrench (NNLS).
+        Returns ``(beta, residual)``.
+        """
+        mj, model = self.mj, self.model
+        mj.mj_subtreeVel(model, data)
+        c = data.subtree_com[1].copy()
+        mj.mj_jacSubtreeCom(model, data, self.jacp, 1)
+        cd = self.jacp @ data.qvel
+        pos, vel, acc = com_ref
+        a_c = acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
+        g = 9.81
+        a_c[2] = max(a_c[2], -0.8 * g)
+        pts = np.array([p for _, p in contacts])
+        height = max(c[2] - pts[:, 2].mean(), 0.2)
+        cop = c[:2] - height / (g + a_c[2]) * a_c[:2]
+        cop_clamped = _clamp_to_polygon(cop, pts[:, :2], self.g.cop_margin)
+        a_c[:2] = (g + a_c[2]) / height * (c[:2] - cop_clamped)
+        horiz = np.linalg.norm(a_c[:2])
+        lim = 0.8 * self.g.mu * (g + a_c[2])
+        if horiz > lim:
+            a_c[:2] *= lim / horiz
+        force = self.mass * (a_c + np.array([0.0, 0.0, g]))
+        L = data.subtree_angmom[1]
+        torque = -self.g.angmom_damping * L
+        # rows: total force, moment about the CoM
+        A_rows = []
+        for (b, p), cols in zip(contacts, G_cols):
+            d = self.pyramid  # (3, 4) world force directions
+            r = p - c
+            A_rows.append(np.vstack([d, np.cross(r[None, :], d.T).T]))
+        A = np.hstack(A_rows)  # (6, 4n)
+        Wm = np.diag([1.0, 1.0, 1.0, 1.0 / self.g.moment_scale, 1.0 / self.g.moment_scale, 1.0 / self.g.moment_scale])
+        target = np.r_[force, torque]
+        n = A.shape[1]
+        beta, _ = nnls(np.vstack([Wm @ A, np.sqrt(self.g.force_reg) * np.eye(n)]),
+                       np.r_[Wm @ target, np.zeros(n)], maxiter=300)
+        return beta, float(np.linalg.norm(A @ beta - target))
+
     def desired_qacc(self, data, q_ref, v_ref, a_ref) -> np.ndarray:
         """PD + feedforward accelerations in qvel coordinates."""
         q, v = data.qpos, data.qvel
@@ -153,13 +252,15 @@ class WholeBodyController:
         a[6:] = a_ref[6:] + self.kp_j * (q_ref[7:] - q[7:]) + self.kd_j * (v_ref[6:] - v[6:])
         return a
 
-    def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None):
+    def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None):
         """One control step. ``data`` must be up to date (mj_forward at the current state).
 
         Args:
             contacts: (body_id, world point) of each contact the body may push on.
             cart_tasks: (body_id, pos, vel, acc, weight) position targets.
             joint_weight: optional (nv,) weights replacing the default task weighting.
+            com_ref: optional (pos, vel, acc) of the reference centre of mass; with it the contact
+                forces come from a balance law (see :meth:`_centroidal_forces`).
 
         Returns:
             ``(tau (nu,), qacc (nv,), info dict)``.
@@ -186,19 +287,21 @@ class WholeBodyController:
             H_extra += weight * J.T @ J
             g_extra += weight * J.T @ r
 
-        # stage 1: contact forces giving the root wrench of the desired motion
-        wrench = M[:6] @ a_des + h[:6]
-        if G_cols:
+        # stage 1: contact forces
+        if G_cols and com_ref is not None:
             G = np.hstack(G_cols)
-            from scipy.optimize import nnls
-
-            A = np.vstack([G[:6], np.sqrt(self.g.force_reg) * np.eye(G.shape[1])])
-            rhs = np.r_[wrench, np.zeros(G.shape[1])]
-            beta, _ = nnls(A, rhs, maxiter=200)
+            beta, residual = self._centroidal_forces(data, G_cols, contacts, com_ref)
             gen_f = G @ beta
+        elif G_cols:
+            G = np.hstack(G_cols)
+            wrench = M[:6] @ a_des + h[:6]
+            A = np.vstack([G[:6], np.sqrt(self.g.force_reg) * np.eye(G.shape[1])])
+            beta, _ = nnls(A, np.r_[wrench, np.zeros(G.shape[1])], maxiter=200)
+            gen_f = G @ beta
+            residual = float(np.linalg.norm(gen_f[:6] - wrench))
         else:
-            G, beta, gen_f = None, np.zeros(0), np.zeros(nv)
-        residual = float(np.linalg.norm(gen_f[:6] - wrench))
+            G, gen_f = None, np.zeros(nv)
+            residual = float(np.linalg.norm(M[:6] @ a_des + h[:6]))
 
         # stage 2: accelerations closest to the desired ones under dynamics and contact constraints
         E = np.vstack([M[:6]] + eq_J)

@@ -49,6 +49,11 @@ class WBCParams:
     contact_height: float = 0.035  #: reference foot planted below this sole height, m
     contact_speed: float = 0.6  #: ... and slower than this, m/s
     max_error: float = 0.5  #: episode ends when the mean body error exceeds this, m
+    balance: bool = True  #: contact forces from the centre-of-mass balance law (else from the root PD)
+    com_freq: float = 6.0  #: centre-of-mass feedback natural frequency, rad/s
+    cop_margin: float = 0.01  #: centre of pressure kept this far inside the support polygon, m
+    step_gain: float = 0.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error
+    max_step_offset: float = 0.25  #: bound on that shift, m
     masked: bool = False  #: follow only the condition's controlled targets
     posture_weight: float = 0.1  #: masked mode: weight of the reference posture relative to w_joint
 
@@ -122,7 +127,8 @@ class _Episode:
         self.emb, self.model, self.p = embodiment, model, params
         self.motion = reference  # what the errors are measured against
         gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
-                         params.w_root, params.w_joint, params.w_foot, params.w_target, params.mu)
+                         params.w_root, params.w_joint, params.w_foot, params.w_target, params.mu,
+                         com_freq=params.com_freq, cop_margin=params.cop_margin)
         self.ctrl = WholeBodyController(embodiment, model, gains)
         skel = embodiment.skeleton
         body_of = getattr(embodiment, "body_of_joint", {}) or {}
@@ -141,6 +147,7 @@ class _Episode:
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s)
         self.foot_ref = [ReferenceBodies(self.target.positions[:, j], reference.fps) for j in self.foot_joint]
+        self.com_ref = ReferenceBodies(self._reference_com(), reference.fps, smooth_frames=2.0) if params.balance else None
         self.monitor = FailureMonitor(max_error=params.max_error)
         self.floor_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == 0}
         self.foot_body_set = set(self.ctrl.feet)
@@ -152,6 +159,17 @@ class _Episode:
             if condition is None or not condition.has_control:
                 raise ValueError("masked tracking needs a condition with controlled targets")
             self._prepare_targets(condition)
+
+    def _reference_com(self) -> np.ndarray:
+        """(T, 3) whole-body centre of mass of the cleaned reference."""
+        data = self.mj.MjData(self.model)
+        out = np.zeros((self.ref.n_frames, 3))
+        for t in range(self.ref.n_frames):
+            data.qpos[:] = self.ref.qpos[t]
+            self.mj.mj_kinematics(self.model, data)
+            self.mj.mj_comPos(self.model, data)
+            out[t] = data.subtree_com[1]
+        return out
 
     def _ref_sole_heights(self, k: int) -> np.ndarray:
         """Lowest sole-point height of foot k over the reference frames."""
@@ -216,13 +234,34 @@ class _Episode:
                 out.append((b, np.array(c.pos)))
         return out
 
+    def step_offset(self, data, t: float) -> np.ndarray:
+        """Horizontal shift of the swing feet's targets that catches a drifting body.
+
+        Capture-point stepping: the swing foot lands displaced by the centre of mass's
+        position error plus its velocity error times the pendulum time constant.
+        """
+        if self.com_ref is None or self.p.step_gain <= 0:
+            return np.zeros(3)
+        c = data.subtree_com[1]
+        self.mj.mj_jacSubtreeCom(self.model, data, self.ctrl.jacp, 1)
+        cd = self.ctrl.jacp @ data.qvel
+        pos, vel, _ = self.com_ref.at(t)
+        tc = np.sqrt(max(pos[2], 0.3) / 9.81)
+        off = np.zeros(3)
+        off[:2] = self.p.step_gain * ((c - pos)[:2] + tc * (cd - vel)[:2])
+        norm = np.linalg.norm(off[:2])
+        if norm > self.p.max_step_offset:
+            off[:2] *= self.p.max_step_offset / norm
+        return off
+
     def cart_tasks(self, data, t: float, contacts):
         tasks = []
         supporting = {b for b, _ in contacts}
+        off = self.step_offset(data, t) if len(supporting) < len(self.ctrl.feet) else np.zeros(3)
         for k, b in enumerate(self.ctrl.feet):
             if b not in supporting:
                 pos, vel, acc = self.foot_ref[k].at(t)
-                tasks.append((b, pos, vel, acc, self.p.w_foot))
+                tasks.append((b, pos + off, vel, acc, self.p.w_foot))
         if self.p.masked:
             tasks.extend(self.target_tasks(t))
         return tasks
@@ -357,7 +396,8 @@ class MujocoWBC:
             contacts = ep.contacts(data, t)
             s0 = time.perf_counter()
             tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts),
-                                             joint_weight=self._joint_weight(ep))
+                                             joint_weight=self._joint_weight(ep),
+                                             com_ref=ep.com_ref.at(t) if ep.com_ref is not None else None)
             solve_time += time.perf_counter() - s0
             last = cinfo
             q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
