@@ -4,7 +4,14 @@ Importing this package discovers nothing and loads no simulator; plugins are
 found on the first call to :func:`get_registry`.
 """
 
+import os as _os
+import sys as _sys
 from importlib.metadata import PackageNotFoundError, version as _version
+
+# MuJoCo picks its OpenGL backend when it is first imported: on a headless Linux machine make
+# that EGL (offscreen rendering) unless the user chose otherwise.
+if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")
 
 from .hookspecs import hookimpl
 from .interfaces import KINDS, Embodiment, Generator, PairSelector, Reward, Tracker

@@ -90,7 +90,8 @@ def render_motions(embodiment, motions: Sequence, path: str | Path, *, width: in
     fps = float(fps or motions[0].fps)
     renderer = mujoco.Renderer(model, height, width)
     cam = mujoco.MjvCamera()
-    cam.distance, cam.elevation, cam.azimuth = 3.0 + 0.6 * n, -15.0, 90.0
+    # a three-quarter view: side-by-side copies (spaced along y) do not hide each other
+    cam.distance, cam.elevation, cam.azimuth = 3.2 + 0.6 * n, -18.0, 125.0
     frames = []
     try:
         for t in range(n_frames):
