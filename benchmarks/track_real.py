@@ -1,0 +1,176 @@
+"""Real motion capture after simulation: how well a tracker realises real clips, how fast, and
+whether it catches implausible input.
+
+    python benchmarks/track_real.py                          # SMPL, embedded test split + DeepMimic clips
+    python benchmarks/track_real.py --embodiments smpl,unitree-g1,unitree-h1 --limit 20
+
+Prints three tables:
+
+1. per content label: clips, success rate (no fall, mean body error under 0.5 m throughout),
+   mean and max body position error, foot-skating ratio and jerk of the tracked motion
+   against the reference's own; acrobatic clips (DeepMimic backflip, cartwheel, roll, ...)
+   apart from the rest;
+2. speed: tracked seconds per wall-clock second on one core, and the ratio of a tracked
+   second's cost to the raw ``mj_step`` cost of the same model and timestep (contacts
+   included: the raw run steps the body standing on the floor);
+3. implausible input: the same clips with the feet made to skate, the body lifted 10 cm and
+   time-stretched 3x faster, against the originals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+ACROBATIC = ("backflip", "cartwheel", "roll", "getup", "get-up", "crawl", "spinkick", "spin")
+
+
+def _feet(emb) -> list[int]:
+    names = emb.skeleton.joint_names
+    want = ("left_foot", "right_foot") if "left_foot" in names else tuple(
+        n for n in names if any(k in n for k in ("ankle_roll", "ankle")))[:2]
+    return [names.index(n) for n in want if n in names]
+
+
+def _clips(split: str, limit: int, deepmimic: bool):
+    from physmodpo_core.data.dataset import load_default
+
+    clips = [(m, str(m.meta.get("content", "?"))) for m in load_default(split=split)]
+    if limit:
+        clips = clips[:: max(1, len(clips) // limit)][:limit]
+    if deepmimic:
+        from physmodpo_core.data.deepmimic import import_deepmimic
+
+        for motion, _ in import_deepmimic():
+            clips.append((motion, f"deepmimic-{motion.name.replace('humanoid3d_', '')}"))
+    return clips
+
+
+def _row(label, results, feet, fps):
+    from physmodpo_core.metrics import foot_skating_ratio, jerk
+
+    ok = [r.success for r in results]
+    mean_err = [float(np.mean(r.diagnostics["body_pos_error"])) for r in results]
+    max_err = [float(np.max(r.diagnostics["body_pos_error"])) for r in results]
+    skate = [foot_skating_ratio(r.motion.positions, fps, feet) for r in results]
+    skate_ref = [foot_skating_ratio(r.reference.positions, fps, feet) for r in results]
+    jerk_t = [jerk(r.motion.positions, fps) for r in results]
+    jerk_r = [jerk(r.reference.positions[: r.motion.n_frames], fps) for r in results]
+    return (f"{label:<28} {len(results):>5} {np.mean(ok):>8.2f} {100 * np.mean(mean_err):>9.1f} "
+            f"{100 * np.max(max_err):>8.1f} {np.mean(skate):>7.3f} {np.mean(skate_ref):>7.3f} "
+            f"{np.mean(jerk_t):>8.0f} {np.mean(jerk_r):>8.0f}")
+
+
+def _raw_step_seconds(tracker, emb, seconds: float) -> float:
+    """Wall time of the raw physics of ``seconds`` on the tracker's model (standing, floor contacts)."""
+    import mujoco
+
+    from physmodpo_plugins.trackers.mujoco_wbc import prepare_model
+
+    model, _, _ = prepare_model(emb, tracker.params)
+    data = mujoco.MjData(model)
+    data.qpos[:] = emb.rest_qpos()
+    mujoco.mj_forward(model, data)
+    data.ctrl[:] = data.qpos[[model.jnt_qposadr[model.actuator_trnid[k, 0]] for k in range(model.nu)]]
+    n = int(round(seconds / model.opt.timestep))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(model, data)
+    return time.perf_counter() - t0
+
+
+def _variants(m):
+    """The clip and three implausible versions of it."""
+    from physmodpo_core.types import Motion
+
+    t = np.arange(m.n_frames) / m.fps
+    slide = m.root_pos.copy()
+    slide[:, 0] += 1.0 * t  # the whole body glides forward at 1 m/s on top of its own motion: feet skate
+    lifted = m.root_pos + np.array([0.0, 0.0, 0.10])
+    idx = np.arange(0, m.n_frames, 3)
+    fast = Motion(m.skeleton, m.fps, m.root_pos[idx], m.rotations[idx], name=m.name, meta=m.meta)
+    return {"original": m, "feet skate (+1 m/s)": m.replace(root_pos=slide),
+            "lifted 10 cm": m.replace(root_pos=lifted), "3x faster": fast}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--embodiments", default="smpl")
+    ap.add_argument("--tracker", default="mujoco-wbc")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--limit", type=int, default=0, help="clips of the split (0 = all)")
+    ap.add_argument("--no-deepmimic", action="store_true")
+    ap.add_argument("--implausible", type=int, default=6, help="clips in the implausible-input table")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+    from physmodpo_core import get_registry
+
+    reg = get_registry()
+    tracker = reg.create("tracker", args.tracker, {})
+    clips = _clips(args.split, args.limit, not args.no_deepmimic)
+    print(f"tracker {args.tracker}; {len(clips)} clips ({args.split} split"
+          f"{' + DeepMimic' if not args.no_deepmimic else ''})\n")
+    speed_rows = []
+    for name in args.embodiments.split(","):
+        emb = reg.create("embodiment", name, {})
+        feet = _feet(emb)
+        groups: dict[str, list] = collections.defaultdict(list)
+        wall = tracked = 0.0
+        for motion, label in clips:
+            ref = emb.retarget(motion) if name != "smpl" else motion
+            t0 = time.perf_counter()
+            r = tracker.track(ref, emb)
+            wall += time.perf_counter() - t0
+            tracked += r.motion.n_frames / ref.fps
+            acro = any(a in label for a in ACROBATIC)
+            groups[("acrobatic: " if acro else "") + label].append(r)
+        print(f"== {name} ==")
+        print(f"{'content':<28} {'clips':>5} {'success':>8} {'mean cm':>9} {'max cm':>8} {'skate':>7} "
+              f"{'ref sk':>7} {'jerk':>8} {'ref jerk':>8}")
+        normal = [r for k, v in groups.items() if not k.startswith("acrobatic") for r in v]
+        acro = [r for k, v in groups.items() if k.startswith("acrobatic") for r in v]
+        for label in sorted(groups):
+            print(_row(label, groups[label], feet, 30.0))
+        if normal:
+            print(_row("ALL non-acrobatic", normal, feet, 30.0))
+        if acro:
+            print(_row("ALL acrobatic", acro, feet, 30.0))
+        raw = _raw_step_seconds(tracker, emb, min(tracked, 20.0)) * (tracked / min(tracked, 20.0))
+        speed_rows.append((name, tracked, wall, raw))
+        print()
+
+    print("== speed (one core) ==")
+    print(f"{'embodiment':<12} {'tracked s':>10} {'wall s':>8} {'x real time':>12} {'raw mj_step s':>14} "
+          f"{'cost / raw':>11}")
+    for name, tracked, wall, raw in speed_rows:
+        print(f"{name:<12} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f}")
+
+    if args.implausible:
+        emb = reg.create("embodiment", "smpl", {})
+        chosen = [m for m, label in clips if not label.startswith("deepmimic")][: args.implausible]
+        print("\n== implausible input (SMPL) ==")
+        print(f"{'variant':<22} {'clips':>5} {'success':>8} {'mean cm':>9} {'tracked share':>14}")
+        table = collections.defaultdict(list)
+        for m in chosen:
+            for k, v in _variants(m).items():
+                r = tracker.track(v, emb)
+                table[k].append((r.success, float(np.mean(r.diagnostics["body_pos_error"])),
+                                 r.motion.n_frames / v.n_frames))
+        for k, rows in table.items():
+            print(f"{k:<22} {len(rows):>5} {np.mean([x[0] for x in rows]):>8.2f} "
+                  f"{100 * np.mean([x[1] for x in rows]):>9.1f} {np.mean([x[2] for x in rows]):>14.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
