@@ -26,8 +26,10 @@ def demo(
     seconds: Annotated[float, typer.Option(help="Simulated seconds of the unactuated drop.")] = 3.0,
     video: Annotated[Optional[str], typer.Option(help="Video file name under --out (.gif or .mp4); '' for none.")] =
     "clip.gif",
+    tracker: Annotated[str, typer.Option(help="Tracker that realises the clips in simulation; '' for none.")] =
+    "mujoco-wbc",
 ) -> None:
-    """Summarise the embedded data, check the SMPL body in MuJoCo and PyBullet, render a clip."""
+    """Summarise the embedded data, check the body in MuJoCo and PyBullet, track real clips, render one."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from tqdm import tqdm
 
@@ -82,17 +84,39 @@ def demo(
         typer.echo(f"{d.simulator:<10} {str(d.finite):>6} {d.root_height:>9.3f} {d.max_speed:>10.3f} "
                    f"{d.settle_time:>10.2f} {1000 * d.lowest:>10.1f} {d.wall_seconds:>7.2f}")
 
+    tracked = []
+    if tracker:
+        from physmodpo_core.registry import get_registry
+
+        trk = get_registry().create("tracker", tracker, {})
+        for m in tqdm(picked, desc=f"tracking with {tracker}", unit="clip", leave=False):
+            tracked.append(trk.track(emb.retarget(m), emb))
+        typer.echo(f"\ntracking with {tracker} (reference state initialisation, joint torques only):")
+        typer.echo(f"{'clip':<42} {'frames':>9} {'ok':>4} {'mean cm':>8} {'max cm':>7}  reason")
+        for r in tracked:
+            err = r.diagnostics["body_pos_error"]
+            typer.echo(f"{r.reference.name[:42]:<42} {r.motion.n_frames:>4}/{r.reference.n_frames:<4} "
+                       f"{'yes' if r.success else 'no':>4} {100 * err.mean():>8.1f} {100 * err.max():>7.1f}  "
+                       f"{r.failure_reason}")
+
     out.mkdir(parents=True, exist_ok=True)
     video_path = None
     if video:
         from physmodpo_core.render import render_motions
 
         clip = picked[0]
-        video_path = render_motions(emb, [clip.slice(0, min(clip.n_frames, 150))], out / video, width=400,
-                                    height=300)
-        typer.echo(f"\nrendered {clip.name} ({clip.meta.get('captions', [''])[0]}) to {video_path}")
+        shown = [clip.slice(0, min(clip.n_frames, 150))]
+        if tracked:  # reference and tracked side by side, as far as the tracker got
+            n = min(tracked[0].motion.n_frames, 150)
+            shown = [clip.slice(0, n), tracked[0].motion.slice(0, n)]
+        video_path = render_motions(emb, shown, out / video, width=480, height=300)
+        what = "reference (left) and tracked (right)" if tracked else "the reference"
+        typer.echo(f"\nrendered {what} of {clip.name} ({clip.meta.get('captions', [''])[0]}) to {video_path}")
     report = {"spec": str(spec), "dataset": info, "embodiment": {"name": emb.name, "mass_kg": emb.total_mass},
               "replay": rows, "drop": [d.__dict__ for d in drops],
+              "tracking": [{"clip": r.reference.name, "success": r.success, "reason": r.failure_reason,
+                            "frames": r.motion.n_frames, "mean_error_m": float(r.diagnostics["body_pos_error"].mean())}
+                           for r in tracked],
               "video": str(video_path) if video_path else None}
     tmp = out / ".report.json.tmp"
     tmp.write_text(json.dumps(report, indent=1, default=float))

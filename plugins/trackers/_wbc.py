@@ -53,6 +53,7 @@ class WBCGains:
     cop_margin: float = 0.01
     angmom_damping: float = 2.0
     moment_scale: float = 0.1
+    moment_from_tasks: bool = True
 
 
 class ReferenceBodies:
@@ -193,14 +194,15 @@ class WholeBodyController:
             return np.vstack([self.jacp, self.jacr]), np.vstack([self.jdp, self.jdr]) @ data.qvel
         return self.jacp.copy(), self.jdp @ data.qvel
 
-    def _centroidal_forces(self, data, G_cols, contacts, com_ref):
+    def _centroidal_forces(self, data, G_cols, contacts, com_ref, desired_wrench=None):
         """Contact forces that move the centre of mass as a balance law says.
 
         The desired CoM acceleration is PD feedback towards the reference CoM plus its
         acceleration; the centre of pressure it implies (linear inverted pendulum) is clamped
         into the support polygon of the contact points and the horizontal force into the
-        friction cone, so the wrench is always one the feet can give; the angular momentum
-        about the CoM is damped. Friction-pyramid coefficients realise that wrench (NNLS).
+        friction cone, so the force is always one the feet can give; the angular momentum
+        about the CoM follows the reference's (its rate plus feedback). Friction-pyramid
+        coefficients realise that wrench as well as they can (NNLS).
         Returns ``(beta, residual)``.
         """
         mj, model = self.mj, self.model
@@ -208,7 +210,7 @@ class WholeBodyController:
         c = data.subtree_com[1].copy()
         mj.mj_jacSubtreeCom(model, data, self.jacp, 1)
         cd = self.jacp @ data.qvel
-        pos, vel, acc = com_ref
+        pos, vel, acc, ang_ref, ang_rate_ref = com_ref
         a_c = acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
         g = 9.81
         a_c[2] = max(a_c[2], -0.8 * g)
@@ -222,8 +224,15 @@ class WholeBodyController:
         if horiz > lim:
             a_c[:2] *= lim / horiz
         force = self.mass * (a_c + np.array([0.0, 0.0, g]))
-        L = data.subtree_angmom[1]
-        torque = -self.g.angmom_damping * L
+        if desired_wrench is not None:
+            # the moment about the CoM that the desired accelerations need (free-joint rows:
+            # world force at the root origin, torque in the root frame)
+            R = data.xmat[1].reshape(3, 3)
+            f_o, t_o = desired_wrench[:3], R @ desired_wrench[3:6]
+            torque = t_o + np.cross(data.xpos[1] - c, f_o)
+        else:
+            L = data.subtree_angmom[1]
+            torque = ang_rate_ref + self.g.angmom_damping * (ang_ref - L)
         # rows: total force, moment about the CoM
         A_rows = []
         for (b, p), cols in zip(contacts, G_cols):
@@ -259,8 +268,9 @@ class WholeBodyController:
             contacts: (body_id, world point) of each contact the body may push on.
             cart_tasks: (body_id, pos, vel, acc, weight) position targets.
             joint_weight: optional (nv,) weights replacing the default task weighting.
-            com_ref: optional (pos, vel, acc) of the reference centre of mass; with it the contact
-                forces come from a balance law (see :meth:`_centroidal_forces`).
+            com_ref: optional (pos, vel, acc, angular momentum, its rate) of the reference's centre
+                of mass; with it the contact forces come from a balance law (see
+                :meth:`_centroidal_forces`).
 
         Returns:
             ``(tau (nu,), qacc (nv,), info dict)``.
@@ -290,7 +300,8 @@ class WholeBodyController:
         # stage 1: contact forces
         if G_cols and com_ref is not None:
             G = np.hstack(G_cols)
-            beta, residual = self._centroidal_forces(data, G_cols, contacts, com_ref)
+            beta, residual = self._centroidal_forces(data, G_cols, contacts, com_ref,
+                                                     M[:6] @ a_des + h[:6] if self.g.moment_from_tasks else None)
             gen_f = G @ beta
         elif G_cols:
             G = np.hstack(G_cols)

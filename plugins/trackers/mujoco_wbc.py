@@ -147,7 +147,11 @@ class _Episode:
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s)
         self.foot_ref = [ReferenceBodies(self.target.positions[:, j], reference.fps) for j in self.foot_joint]
-        self.com_ref = ReferenceBodies(self._reference_com(), reference.fps, smooth_frames=2.0) if params.balance else None
+        self.com_ref = self.angmom_ref = None
+        if params.balance:
+            com, ang = self._reference_centroidal()
+            self.com_ref = ReferenceBodies(com, reference.fps, smooth_frames=2.0)
+            self.angmom_ref = ReferenceBodies(ang, reference.fps, smooth_frames=2.0)
         self.monitor = FailureMonitor(max_error=params.max_error)
         self.floor_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == 0}
         self.foot_body_set = set(self.ctrl.feet)
@@ -160,16 +164,20 @@ class _Episode:
                 raise ValueError("masked tracking needs a condition with controlled targets")
             self._prepare_targets(condition)
 
-    def _reference_com(self) -> np.ndarray:
-        """(T, 3) whole-body centre of mass of the cleaned reference."""
+    def _reference_centroidal(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 3) whole-body centre of mass and (T, 3) angular momentum about it, of the cleaned reference."""
         data = self.mj.MjData(self.model)
-        out = np.zeros((self.ref.n_frames, 3))
+        com = np.zeros((self.ref.n_frames, 3))
+        ang = np.zeros((self.ref.n_frames, 3))
         for t in range(self.ref.n_frames):
             data.qpos[:] = self.ref.qpos[t]
+            data.qvel[:] = self.ref.qvel[t]
             self.mj.mj_kinematics(self.model, data)
             self.mj.mj_comPos(self.model, data)
-            out[t] = data.subtree_com[1]
-        return out
+            self.mj.mj_subtreeVel(self.model, data)
+            com[t] = data.subtree_com[1]
+            ang[t] = data.subtree_angmom[1]
+        return com, ang
 
     def _ref_sole_heights(self, k: int) -> np.ndarray:
         """Lowest sole-point height of foot k over the reference frames."""
@@ -233,6 +241,13 @@ class _Episode:
             if k is not None and self.ref_contact[frame, k]:
                 out.append((b, np.array(c.pos)))
         return out
+
+    def centroidal_ref(self, t: float):
+        """(com pos, vel, acc, angular momentum, its rate) of the reference at t, or None."""
+        if self.com_ref is None:
+            return None
+        ang, ang_rate, _ = self.angmom_ref.at(t)
+        return (*self.com_ref.at(t), ang, ang_rate)
 
     def step_offset(self, data, t: float) -> np.ndarray:
         """Horizontal shift of the swing feet's targets that catches a drifting body.
@@ -397,7 +412,7 @@ class MujocoWBC:
             s0 = time.perf_counter()
             tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts),
                                              joint_weight=self._joint_weight(ep),
-                                             com_ref=ep.com_ref.at(t) if ep.com_ref is not None else None)
+                                             com_ref=ep.centroidal_ref(t))
             solve_time += time.perf_counter() - s0
             last = cinfo
             q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
