@@ -261,12 +261,14 @@ class WholeBodyController:
         a[6:] = a_ref[6:] + self.kp_j * (q_ref[7:] - q[7:]) + self.kd_j * (v_ref[6:] - v[6:])
         return a
 
-    def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None):
+    def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None,
+              orient_tasks=()):
         """One control step. ``data`` must be up to date (mj_forward at the current state).
 
         Args:
             contacts: (body_id, world point) of each contact the body may push on.
             cart_tasks: (body_id, pos, vel, acc, weight) position targets.
+            orient_tasks: (body_id, world rotation (3, 3), world angular velocity, weight) targets.
             joint_weight: optional (nv,) weights replacing the default task weighting.
             com_ref: optional (pos, vel, acc, angular momentum, its rate) of the reference's centre
                 of mass; with it the contact forces come from a balance law (see
@@ -296,6 +298,13 @@ class WholeBodyController:
             r = acc + self.kp_f * (pos - data.xpos[body]) + self.kd_f * (vel - J @ data.qvel) - jdv
             H_extra += weight * J.T @ J
             g_extra += weight * J.T @ r
+        for body, rot, omega, weight in orient_tasks:
+            J6, jdv6 = self._body_jac(data, body, data.xpos[body], rot=True)
+            Jr, jdvr = J6[3:], jdv6[3:]
+            R = data.xmat[body].reshape(3, 3)
+            r = self.kp_f * _rotvec(rot @ R.T) + self.kd_f * (omega - Jr @ data.qvel) - jdvr
+            H_extra += weight * Jr.T @ Jr
+            g_extra += weight * Jr.T @ r
 
         # stage 1: contact forces
         if G_cols and com_ref is not None:

@@ -43,11 +43,13 @@ class WBCParams:
     w_joint: float = 1.0
     w_foot: float = 30.0
     w_target: float = 30.0
+    w_foot_orientation: float = 0.0  #: feet turn towards the reference foot orientation (0 = off: it hurt on walking)
     mu: float = 0.7  #: friction coefficient the controller plans with (the floor's is higher)
     ll_stiffness: float = 1.0  #: low-level joint PD stiffness, in torque limits per radian
     ll_damping: float = 0.1  #: low-level joint PD damping, seconds (kd = ll_damping * kp)
     contact_height: float = 0.035  #: reference foot planted below this sole height, m
     contact_speed: float = 0.6  #: ... and slower than this, m/s
+    contacts_from_reference: bool = True  #: push only on feet the reference has planted (else on any touching foot)
     max_error: float = 0.5  #: episode ends when the mean body error exceeds this, m
     balance: bool = True  #: contact forces from the centre-of-mass balance law (else from the root PD)
     com_freq: float = 6.0  #: centre-of-mass feedback natural frequency, rad/s
@@ -92,6 +94,20 @@ def prepare_model(embodiment, params: WBCParams):
     model.actuator_forcerange[:, 0] = -tau
     model.actuator_forcerange[:, 1] = tau
     return model, kp, kd
+
+
+def _angular_velocity(rot: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 3) world angular velocity of a sequence of world rotations (central differences)."""
+    from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
+
+    out = np.zeros((rot.shape[0], 3))
+    if rot.shape[0] < 2:
+        return out
+    rel = rot[1:] @ np.swapaxes(rot[:-1], -1, -2)  # R_{t+1} R_t^T
+    w = quat_to_axis_angle(matrix_to_quat(rel)) * fps
+    out[1:-1] = 0.5 * (w[1:] + w[:-1])
+    out[0], out[-1] = w[0], w[-1]
+    return out
 
 
 def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_frames: float = 2.0,
@@ -147,6 +163,8 @@ class _Episode:
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s)
         self.foot_ref = [ReferenceBodies(self.target.positions[:, j], reference.fps) for j in self.foot_joint]
+        self.foot_rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
+        self.foot_omega = [_angular_velocity(r, reference.fps) for r in self.foot_rot]
         self.com_ref = self.angmom_ref = None
         if params.balance:
             com, ang = self._reference_centroidal()
@@ -238,7 +256,7 @@ class _Episode:
                 continue
             b = int(model.geom_bodyid[other])
             k = self.foot_index.get(b)
-            if k is not None and self.ref_contact[frame, k]:
+            if k is not None and (self.ref_contact[frame, k] or not self.p.contacts_from_reference):
                 out.append((b, np.array(c.pos)))
         return out
 
@@ -248,6 +266,14 @@ class _Episode:
             return None
         ang, ang_rate, _ = self.angmom_ref.at(t)
         return (*self.com_ref.at(t), ang, ang_rate)
+
+    def orient_tasks(self, t: float):
+        """Every foot turns towards the reference foot's orientation (a planted foot lies flat on the floor)."""
+        if self.p.w_foot_orientation <= 0:
+            return []
+        frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
+        return [(b, self.foot_rot[k][frame], self.foot_omega[k][frame], self.p.w_foot_orientation)
+                for k, b in enumerate(self.ctrl.feet)]
 
     def step_offset(self, data, t: float) -> np.ndarray:
         """Horizontal shift of the swing feet's targets that catches a drifting body.
@@ -412,7 +438,7 @@ class MujocoWBC:
             s0 = time.perf_counter()
             tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts),
                                              joint_weight=self._joint_weight(ep),
-                                             com_ref=ep.centroidal_ref(t))
+                                             com_ref=ep.centroidal_ref(t), orient_tasks=ep.orient_tasks(t))
             solve_time += time.perf_counter() - s0
             last = cinfo
             q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
