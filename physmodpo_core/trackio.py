@@ -20,14 +20,12 @@ never sees half a file and an interrupted run leaves none behind.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .npzio import read_npz_with_meta, save_npz_atomic
 from .skeleton import Skeleton, smpl_skeleton
 from .types import Motion, MotionError, TrackResult
 
@@ -86,42 +84,11 @@ def save_track_result(path: str | Path, result: TrackResult) -> Path:
     for k, a in arrays.items():
         if a.dtype == object:
             raise ValueError(f"track result {result.reference.name!r}: {k} is not a numeric array")
-    arrays["meta"] = np.array(json.dumps(meta))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return save_npz_atomic(path, arrays, meta)
 
 
 def _read(path: Path) -> tuple[dict, dict]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise MotionError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError) as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise MotionError(f"{path}: not a track result ({msg})") from None
-    if "meta" not in arrays:
-        raise MotionError(f"{path}: not a track result (no metadata)")
-    try:
-        meta = json.loads(str(arrays["meta"]))
-    except json.JSONDecodeError:
-        raise MotionError(f"{path}: track result metadata is not valid JSON") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        fmt = meta.get("format") if isinstance(meta, dict) else None
-        raise MotionError(f"{path}: not a track result (format {fmt!r})")
-    return arrays, meta
+    return read_npz_with_meta(path, "track result", FORMAT)
 
 
 def is_track_result_file(path: str | Path) -> bool:

@@ -17,9 +17,6 @@ Files are written atomically (temp file + rename).
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from collections import Counter
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -27,6 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..rotations import quat_normalize
+from ..npzio import read_npz_with_meta, save_npz_atomic
 from ..skeleton import fk, smpl_skeleton
 from ..types import Motion, MotionError
 
@@ -89,40 +87,15 @@ def save_motions(path: str | Path, motions: Sequence[Motion], info: Mapping | No
         c.update(_json_safe(dict(m.meta)))
         clips.append(c)
     meta = {"format": FORMAT, "fps": fps, "skeleton": sk.name, "info": _json_safe(info), "clips": clips}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, root_pos=root, rotations=stored, offsets=offsets, lengths=lengths,
-                            meta=np.array(json.dumps(meta)))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    save_npz_atomic(path, {"root_pos": root, "rotations": stored, "offsets": offsets, "lengths": lengths}, meta)
     return info
 
 
 def _read(path: Path) -> tuple[dict, dict]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise MotionError(f"{path}: no such dataset file") from None
-    except (OSError, ValueError) as e:
-        raise MotionError(f"{path}: not a motion dataset ({str(e).splitlines()[0] if str(e) else 'unreadable'})") from None
-    need = {"root_pos", "rotations", "offsets", "lengths", "meta"}
+    arrays, meta = read_npz_with_meta(path, "motion dataset", FORMAT)
+    need = {"root_pos", "rotations", "offsets", "lengths"}
     if not need <= set(arrays):
         raise MotionError(f"{path}: not a motion dataset (missing {', '.join(sorted(need - set(arrays)))})")
-    try:
-        meta = json.loads(str(arrays["meta"]))
-    except json.JSONDecodeError:
-        raise MotionError(f"{path}: dataset metadata is not valid JSON") from None
-    if meta.get("format") != FORMAT:
-        raise MotionError(f"{path}: unknown dataset format {meta.get('format')!r}")
     n = len(meta["clips"])
     if len(arrays["offsets"]) != n or len(arrays["lengths"]) != n:
         raise MotionError(f"{path}: clip table and metadata disagree")

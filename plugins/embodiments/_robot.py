@@ -47,6 +47,8 @@ from typing import Mapping
 
 import numpy as np
 
+from ._pybullet import PyBulletAccess
+
 __all__ = ["RobotSpec", "RobotEmbodiment", "build_robot_mjcf", "menagerie_dir"]
 
 
@@ -168,7 +170,7 @@ def build_robot_mjcf(spec: RobotSpec, *, timestep: float, floor_friction: float,
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
-class RobotEmbodiment:
+class RobotEmbodiment(PyBulletAccess):
     """A robot MJCF as a physmodpo embodiment (see the module docstring).
 
     Attributes (as :class:`~physmodpo_plugins.embodiments.smpl.SMPLEmbodiment`):
@@ -382,41 +384,9 @@ class RobotEmbodiment:
         del mujoco
         return tuple(sorted(pairs))
 
-    def _layout(self, client: int, body: int):
-        try:
-            return self._pb_layouts[(client, body)]
-        except KeyError:
-            raise KeyError(f"body {body} of client {client} was not loaded by this embodiment's load_pybullet") from None
-
-    def pybullet_joint_indices(self, client: int, body: int) -> tuple[int, ...]:
-        """PyBullet joint index of each hinge, in :attr:`joint_names` (MuJoCo qpos[7:]) order."""
-        return self._layout(client, body).joint_indices
-
     def pybullet_link_indices(self, client: int, body: int) -> dict[str, int]:
         """Body name -> PyBullet link index (-1 for the base)."""
         return dict(zip(self.body_names, self._layout(client, body).link_indices))
-
-    def pybullet_floor(self, client: int, body: int) -> int:
-        """Body id of the floor plane added by :meth:`load_pybullet` (-1 if none)."""
-        return self._layout(client, body).floor
-
-    def pybullet_set_qpos(self, client: int, body: int, qpos, qvel=None) -> None:
-        """Put the PyBullet body in MuJoCo state ``qpos`` (nq,) [and ``qvel`` (nv,)]."""
-        from ._urdf_builder import set_qpos
-
-        set_qpos(client, body, self._layout(client, body), qpos, qvel)
-
-    def pybullet_get_state(self, client: int, body: int) -> tuple[np.ndarray, np.ndarray]:
-        """The PyBullet body's state as MuJoCo ``(qpos (nq,), qvel (nv,))``."""
-        from ._urdf_builder import get_state
-
-        return get_state(client, body, self._layout(client, body))
-
-    def pybullet_body_positions(self, client: int, body: int) -> np.ndarray:
-        """World positions (J, 3) of the body frames, in skeleton joint order (= ``Motion.positions``)."""
-        from ._urdf_builder import link_frames
-
-        return link_frames(client, body, self._layout(client, body))[0]
 
     # ------------------------------------------------------------------ motions
     def _check_skeleton(self, motion) -> None:

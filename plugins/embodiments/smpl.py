@@ -46,11 +46,12 @@ from functools import cached_property
 import numpy as np
 
 from physmodpo_core import hookimpl
+from physmodpo_core.feet import ANKLE_SOLE_HEIGHT, foot_boxes, sole_points
+
+from ._pybullet import PyBulletAccess
 
 __all__ = ["SMPLParams", "SMPLEmbodiment", "HINGE_ORDER", "JOINT_RANGES", "TORQUE_LIMITS",
            "physmodpo_register_embodiments"]
-
-from physmodpo_core.feet import ANKLE_SOLE_HEIGHT, foot_boxes, sole_points
 
 
 @dataclass
@@ -177,7 +178,7 @@ def _mirror_pair(a: str, b: str) -> bool:
         _side_free(a) == _side_free(b)
 
 
-class SMPLEmbodiment:
+class SMPLEmbodiment(PyBulletAccess):
     """The SMPL humanoid in MuJoCo and PyBullet (see the module docstring for the model).
 
     Attributes (beyond the :class:`~physmodpo_core.interfaces.Embodiment` protocol):
@@ -306,42 +307,10 @@ class SMPLEmbodiment:
         self._pb_layouts[(client, body)] = layout
         return body
 
-    def _layout(self, client: int, body: int):
-        try:
-            return self._pb_layouts[(client, body)]
-        except KeyError:
-            raise KeyError(f"body {body} of client {client} was not loaded by this embodiment's load_pybullet") from None
-
-    def pybullet_joint_indices(self, client: int, body: int) -> tuple[int, ...]:
-        """PyBullet joint index of each hinge, in :attr:`joint_names` (MuJoCo qpos[7:]) order."""
-        return self._layout(client, body).joint_indices
-
     def pybullet_link_indices(self, client: int, body: int) -> dict[str, int]:
         """Body name -> PyBullet link index (-1 for the pelvis base)."""
         lay = self._layout(client, body)
         return {l.name: i for l, i in zip(self.model.links, lay.link_indices)}
-
-    def pybullet_floor(self, client: int, body: int) -> int:
-        """Body id of the floor plane added by :meth:`load_pybullet` (-1 if none)."""
-        return self._layout(client, body).floor
-
-    def pybullet_set_qpos(self, client: int, body: int, qpos, qvel=None) -> None:
-        """Put the PyBullet body in MuJoCo state ``qpos`` (nq,) [and ``qvel`` (nv,)]."""
-        from ._urdf_builder import set_qpos
-
-        set_qpos(client, body, self._layout(client, body), qpos, qvel)
-
-    def pybullet_get_state(self, client: int, body: int) -> tuple[np.ndarray, np.ndarray]:
-        """The PyBullet body's state as MuJoCo ``(qpos (nq,), qvel (nv,))``."""
-        from ._urdf_builder import get_state
-
-        return get_state(client, body, self._layout(client, body))
-
-    def pybullet_body_positions(self, client: int, body: int) -> np.ndarray:
-        """World positions (J, 3) of the body frames, in skeleton joint order (= ``Motion.positions``)."""
-        from ._urdf_builder import link_frames
-
-        return link_frames(client, body, self._layout(client, body))[0]
 
     # ------------------------------------------------------------------ motions
     def _check_skeleton(self, motion) -> None:
