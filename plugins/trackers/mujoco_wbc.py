@@ -361,6 +361,32 @@ class _Episode:
         return q_pred + (tau + kd * v_next) / kp
 
 
+class _MujocoPlant:
+    """MuJoCo as the plant: the controller's data is the simulated body itself."""
+
+    def __init__(self, model, kp, kd):
+        self.model, self.kp, self.kd = model, kp, kd
+
+    def reset(self, data, qpos, qvel) -> None:
+        data.qpos[:] = qpos
+        data.qvel[:] = qvel
+
+    def observe(self, data) -> None:
+        pass
+
+    def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
+        import mujoco
+
+        q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
+        h = self.model.opt.timestep
+        for k in range(n_sub):
+            data.ctrl[:] = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, k * h, h)
+            mujoco.mj_step(self.model, data)
+
+    def close(self) -> None:
+        pass
+
+
 class MujocoWBC:
     """Whole-body tracker in MuJoCo (see the module docstring)."""
 
@@ -396,6 +422,9 @@ class MujocoWBC:
                 return TrackResult(reference=reference, motion=reference.slice(0, 1), success=False,
                                    failure_reason=mon.reason, failure_frame=0, info=info)
 
+    def _plant(self, embodiment, model, kp, kd):
+        return _MujocoPlant(model, kp, kd)
+
     def _track(self, reference, embodiment, condition, info, t0):
         import mujoco
 
@@ -403,50 +432,49 @@ class MujocoWBC:
 
         model, kp, kd = self._model(embodiment)
         ep = _Episode(embodiment, model, reference, condition, self.params)
-        data = mujoco.MjData(model)
-        q0, v0, _ = ep.ref.at(0.0)
-        data.qpos[:] = q0
-        data.qvel[:] = v0
-        n_sub = self.params.physics_hz // self.params.control_hz
-        interval = 1.0 / self.params.control_hz
-        n_frames = reference.n_frames
-        duration = (n_frames - 1) / reference.fps
-        frames_q, diag = [], {"wrench_residual": [], "torque_saturation": [], "contacts": [], "sim_body_error": []}
-        next_frame = 0
-        step = 0
-        solve_time = 0.0
-        last = {}
-        while True:
-            t = step * interval
-            mujoco.mj_forward(model, data)
-            if t + 1e-9 >= next_frame / reference.fps:
-                ok, err = ep.check(data, next_frame, t)
-                if not ok:
+        data = mujoco.MjData(model)  # the controller's view of the body (the plant itself in MuJoCo)
+        plant = self._plant(embodiment, model, kp, kd)
+        try:
+            q0, v0, _ = ep.ref.at(0.0)
+            plant.reset(data, q0, v0)
+            n_sub = self.params.physics_hz // self.params.control_hz
+            interval = 1.0 / self.params.control_hz
+            n_frames = reference.n_frames
+            duration = (n_frames - 1) / reference.fps
+            frames_q = []
+            diag = {"wrench_residual": [], "torque_saturation": [], "contacts": [], "sim_body_error": []}
+            next_frame, step, solve_time, last = 0, 0, 0.0, {}
+            while True:
+                t = step * interval
+                plant.observe(data)
+                mujoco.mj_forward(model, data)
+                if t + 1e-9 >= next_frame / reference.fps:
+                    ok, err = ep.check(data, next_frame, t)
+                    if not ok:
+                        break
+                    frames_q.append(data.qpos.copy())
+                    diag["sim_body_error"].append(err)
+                    diag["wrench_residual"].append(last.get("wrench_residual", 0.0))
+                    diag["torque_saturation"].append(last.get("torque_saturation", 0.0))
+                    diag["contacts"].append(last.get("n_contacts", 0))
+                    next_frame += 1
+                    if next_frame >= n_frames:
+                        break
+                if t > duration + 1e-9:
                     break
-                frames_q.append(data.qpos.copy())
-                diag["sim_body_error"].append(err)
-                diag["wrench_residual"].append(last.get("wrench_residual", 0.0))
-                diag["torque_saturation"].append(last.get("torque_saturation", 0.0))
-                diag["contacts"].append(last.get("n_contacts", 0))
-                next_frame += 1
-                if next_frame >= n_frames:
-                    break
-            if t > duration + 1e-9:
-                break
-            q_ref, v_ref, a_ref = ep.ref.at(t)
-            contacts = ep.contacts(data, t)
-            s0 = time.perf_counter()
-            tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts),
-                                             joint_weight=self._joint_weight(ep),
-                                             com_ref=ep.centroidal_ref(t), orient_tasks=ep.orient_tasks(t))
-            solve_time += time.perf_counter() - s0
-            last = cinfo
-            q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
-            h = model.opt.timestep
-            for k in range(n_sub):
-                data.ctrl[:] = ep.predicted_ctrl(q0, v0, tau, qacc, kp, kd, k * h, h)
-                mujoco.mj_step(model, data)
-            step += 1
+                q_ref, v_ref, a_ref = ep.ref.at(t)
+                contacts = ep.contacts(data, t)
+                s0 = time.perf_counter()
+                tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts,
+                                                 ep.cart_tasks(data, t, contacts),
+                                                 joint_weight=self._joint_weight(ep),
+                                                 com_ref=ep.centroidal_ref(t), orient_tasks=ep.orient_tasks(t))
+                solve_time += time.perf_counter() - s0
+                last = cinfo
+                plant.advance(data, ep, tau, qacc, n_sub)
+                step += 1
+        finally:
+            plant.close()
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "control_steps": step, "reference_limit_clipped": ep.ref.limit_clipped})
         return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
