@@ -2,7 +2,7 @@
 whether it catches implausible input.
 
     python benchmarks/track_real.py                          # SMPL, embedded test split + DeepMimic clips
-    python benchmarks/track_real.py --embodiments smpl,unitree-g1,unitree-h1 --limit 20
+    python benchmarks/track_real.py --embodiments smpl,unitree-g1,unitree-h1 --trackers mujoco-wbc,pybullet-wbc
 
 Prints three tables:
 
@@ -103,7 +103,7 @@ def _variants(m):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--embodiments", default="smpl")
-    ap.add_argument("--tracker", default="mujoco-wbc")
+    ap.add_argument("--trackers", default="mujoco-wbc", help="comma-separated, e.g. mujoco-wbc,pybullet-wbc")
     ap.add_argument("--split", default="test")
     ap.add_argument("--limit", type=int, default=0, help="clips of the split (0 = all)")
     ap.add_argument("--no-deepmimic", action="store_true")
@@ -116,25 +116,27 @@ def main(argv=None) -> int:
     from physmodpo_core import get_registry
 
     reg = get_registry()
-    tracker = reg.create("tracker", args.tracker, {})
     clips = _clips(args.split, args.limit, not args.no_deepmimic)
-    print(f"tracker {args.tracker}; {len(clips)} clips ({args.split} split"
-          f"{' + DeepMimic' if not args.no_deepmimic else ''})\n")
+    print(f"{len(clips)} clips ({args.split} split{' + DeepMimic' if not args.no_deepmimic else ''})\n")
     speed_rows = []
-    for name in args.embodiments.split(","):
+    retargeted: dict = {}
+    for tname, name in [(t, e) for t in args.trackers.split(",") for e in args.embodiments.split(",")]:
+        tracker = reg.create("tracker", tname, {})
         emb = reg.create("embodiment", name, {})
         feet = _feet(emb)
         groups: dict[str, list] = collections.defaultdict(list)
         wall = tracked = 0.0
-        for motion, label in clips:
-            ref = emb.retarget(motion) if name != "smpl" else motion
+        for i, (motion, label) in enumerate(clips):
+            if (name, i) not in retargeted:
+                retargeted[(name, i)] = emb.retarget(motion)
+            ref = retargeted[(name, i)]
             t0 = time.perf_counter()
             r = tracker.track(ref, emb)
             wall += time.perf_counter() - t0
             tracked += r.motion.n_frames / ref.fps
             acro = any(a in label for a in ACROBATIC)
             groups[("acrobatic: " if acro else "") + label].append(r)
-        print(f"== {name} ==")
+        print(f"== {tname} on {name} ==")
         print(f"{'content':<28} {'clips':>5} {'success':>8} {'mean cm':>9} {'max cm':>8} {'skate':>7} "
               f"{'ref sk':>7} {'jerk':>8} {'ref jerk':>8}")
         normal = [r for k, v in groups.items() if not k.startswith("acrobatic") for r in v]
@@ -146,19 +148,22 @@ def main(argv=None) -> int:
         if acro:
             print(_row("ALL acrobatic", acro, feet, 30.0))
         raw = _raw_step_seconds(tracker, emb, min(tracked, 20.0)) * (tracked / min(tracked, 20.0))
-        speed_rows.append((name, tracked, wall, raw))
+        speed_rows.append((f"{tname}/{name}", tracked, wall, raw))
         print()
 
     print("== speed (one core) ==")
-    print(f"{'embodiment':<12} {'tracked s':>10} {'wall s':>8} {'x real time':>12} {'raw mj_step s':>14} "
+    print(f"{'tracker/embodiment':<26} {'tracked s':>10} {'wall s':>8} {'x real time':>12} {'raw mj_step s':>14} "
           f"{'cost / raw':>11}")
     for name, tracked, wall, raw in speed_rows:
-        print(f"{name:<12} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f}")
+        print(f"{name:<26} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f}")
+    print("(raw mj_step: the MuJoCo model at the tracker's physics rate, standing on the floor; for PyBullet\n"
+          " trackers the ratio is still against MuJoCo's raw step, the physical limit of the cheaper engine)")
 
     if args.implausible:
         emb = reg.create("embodiment", "smpl", {})
+        tracker = reg.create("tracker", args.trackers.split(",")[0], {})
         chosen = [m for m, label in clips if not label.startswith("deepmimic")][: args.implausible]
-        print("\n== implausible input (SMPL) ==")
+        print(f"\n== implausible input ({args.trackers.split(',')[0]} on SMPL) ==")
         print(f"{'variant':<22} {'clips':>5} {'success':>8} {'mean cm':>9} {'tracked share':>14}")
         table = collections.defaultdict(list)
         for m in chosen:

@@ -8,10 +8,14 @@ PyBullet's state at every control step, so a spec swaps the simulator and nothin
 
 PyBullet has no implicit joint damping, and explicit damping on top of the controller made
 the light links of the URDF (1 g between a joint's three hinges) unstable, so between
-control steps the torque is simply held.
+control steps the torque is simply held; without MuJoCo's low-level joint PD in between, the
+controller runs at least at :data:`MIN_CONTROL_HZ` here (held for 1/60 s the body falls on
+clips MuJoCo tracks). The rate used is in each result's ``info["control_hz"]``.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -58,10 +62,21 @@ class _PyBulletPlant:
             self.p.disconnect(self.client)
 
 
+#: the lowest controller rate in PyBullet (see the module docstring)
+MIN_CONTROL_HZ = 120
+
+
 class PyBulletWBC(MujocoWBC):
     """Whole-body tracker in PyBullet (see the module docstring)."""
 
     simulator = "pybullet"
+
+    def __init__(self, params: WBCParams | None = None, name: str = "pybullet-wbc"):
+        super().__init__(params, name)
+        p = self.params
+        if p.control_hz < MIN_CONTROL_HZ:
+            rate = MIN_CONTROL_HZ if p.physics_hz % MIN_CONTROL_HZ == 0 else p.physics_hz
+            self.params = replace(p, control_hz=rate)
 
     def _model(self, embodiment):
         model, kp, kd = super()._model(embodiment)
