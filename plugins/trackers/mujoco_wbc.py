@@ -43,7 +43,7 @@ class WBCParams:
     w_joint: float = 1.0
     w_foot: float = 30.0
     w_target: float = 30.0
-    w_foot_orientation: float = 0.0  #: feet turn towards the reference foot orientation (0 = off: it hurt on walking)
+    w_foot_orientation: float = 0.0  #: planted feet turn towards the reference foot orientation (0 = off)
     mu: float = 0.7  #: friction coefficient the controller plans with (the floor's is higher)
     ll_stiffness: float = 1.0  #: low-level joint PD stiffness, in torque limits per radian
     ll_damping: float = 0.1  #: low-level joint PD damping, seconds (kd = ll_damping * kp)
@@ -267,13 +267,15 @@ class _Episode:
         ang, ang_rate, _ = self.angmom_ref.at(t)
         return (*self.com_ref.at(t), ang, ang_rate)
 
-    def orient_tasks(self, t: float):
-        """Every foot turns towards the reference foot's orientation (a planted foot lies flat on the floor)."""
+    def orient_tasks(self, t: float, contacts=()):
+        """Feet the reference has planted and that touch the floor turn towards the reference foot's
+        orientation, so that a foot rolled onto an edge lies flat again."""
         if self.p.w_foot_orientation <= 0:
             return []
         frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
+        touching = {b for b, _ in contacts}
         return [(b, self.foot_rot[k][frame], self.foot_omega[k][frame], self.p.w_foot_orientation)
-                for k, b in enumerate(self.ctrl.feet)]
+                for k, b in enumerate(self.ctrl.feet) if b in touching and self.ref_contact[frame, k]]
 
     def step_offset(self, data, t: float) -> np.ndarray:
         """Horizontal shift of the swing feet's targets that catches a drifting body.
@@ -468,7 +470,8 @@ class MujocoWBC:
                 tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts,
                                                  ep.cart_tasks(data, t, contacts),
                                                  joint_weight=self._joint_weight(ep),
-                                                 com_ref=ep.centroidal_ref(t), orient_tasks=ep.orient_tasks(t))
+                                                 com_ref=ep.centroidal_ref(t),
+                                                 orient_tasks=ep.orient_tasks(t, contacts))
                 solve_time += time.perf_counter() - s0
                 last = cinfo
                 plant.advance(data, ep, tau, qacc, n_sub)
