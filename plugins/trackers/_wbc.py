@@ -233,13 +233,11 @@ class WholeBodyController:
         else:
             L = data.subtree_angmom[1]
             torque = ang_rate_ref + self.g.angmom_damping * (ang_ref - L)
-        # rows: total force, moment about the CoM
-        A_rows = []
-        for (b, p), cols in zip(contacts, G_cols):
-            d = self.pyramid  # (3, 4) world force directions
-            r = p - c
-            A_rows.append(np.vstack([d, np.cross(r[None, :], d.T).T]))
-        A = np.hstack(A_rows)  # (6, 4n)
+        # rows: total force, moment about the CoM; columns: the pyramid edges of every contact
+        d = self.pyramid.T  # (4, 3) world force directions
+        r = pts - c  # (n, 3)
+        moments = np.cross(r[:, None, :], d[None, :, :])  # (n, 4, 3)
+        A = np.vstack([np.tile(self.pyramid, len(pts)), moments.reshape(-1, 3).T])  # (6, 4n)
         Wm = np.diag([1.0, 1.0, 1.0, 1.0 / self.g.moment_scale, 1.0 / self.g.moment_scale, 1.0 / self.g.moment_scale])
         target = np.r_[force, torque]
         n = A.shape[1]
