@@ -63,19 +63,21 @@ CONTENT_PHRASES: dict[str, tuple[str, ...]] = {
 
 # Style -> noun phrases for the subject, and adverbs / trailing phrases.
 STYLE_SUBJECTS: dict[str, tuple[str, ...]] = {
-    "normal": ("a person", "someone", "a man", "a woman"),
+    # The labels say how someone moves, never who they are: no gender or age is invented for a
+    # neutral style, and the gendered styles describe a manner, not a person.
+    "normal": ("a person", "someone", "a human"),
     "happy": ("a happy person", "a cheerful person", "someone in a good mood"),
     "sad": ("a sad person", "an unhappy person", "someone who feels down"),
     "angry": ("an angry person", "a furious person", "someone in a bad temper"),
     "proud": ("a proud person", "a self-confident person", "someone full of pride"),
     "not-confident": ("a shy person", "an insecure person", "someone lacking confidence"),
-    "masculinity": ("a masculine man", "a macho person", "someone with a manly bearing"),
-    "masculine": ("a masculine man", "a macho person", "someone with a manly bearing"),
-    "feminine": ("a feminine woman", "a graceful woman", "someone with a feminine manner"),
+    "masculinity": ("a person with a masculine manner", "a macho person", "someone with a manly bearing"),
+    "masculine": ("a person with a masculine manner", "a macho person", "someone with a manly bearing"),
+    "feminine": ("a person with a feminine manner", "a graceful person", "someone with a feminine manner"),
     "childish": ("a child", "a playful kid", "someone acting like a child"),
     "youthful": ("a young person", "a youthful person", "a teenager"),
-    "old": ("an elderly person", "an old man", "an old woman"),
-    "elderly": ("an elderly person", "an old man", "an old woman"),
+    "old": ("an elderly person", "an old person", "someone elderly"),
+    "elderly": ("an elderly person", "an old person", "someone elderly"),
     "tired": ("a tired person", "an exhausted person", "someone worn out"),
     "exhausted": ("an exhausted person", "a tired person", "someone worn out"),
     "active": ("an energetic person", "a lively person", "an active person"),
