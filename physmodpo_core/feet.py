@@ -13,7 +13,7 @@ import numpy as np
 
 from .skeleton import Skeleton
 
-__all__ = ["ANKLE_SOLE_HEIGHT", "FOOT_JOINTS", "foot_boxes", "sole_points", "lowest_sole"]
+__all__ = ["ANKLE_SOLE_HEIGHT", "FOOT_JOINTS", "foot_boxes", "sole_points", "lowest_sole", "rest_sole_heights"]
 
 #: Height of the (lower) ankle joint above the sole plane in the rest pose, metres.
 ANKLE_SOLE_HEIGHT = 0.08
@@ -30,6 +30,13 @@ def _sole_plane(skeleton: Skeleton) -> float:
     rest = skeleton.rest_positions()
     return float(min(rest[skeleton.index("left_ankle"), 2], rest[skeleton.index("right_ankle"), 2])
                  - ANKLE_SOLE_HEIGHT)
+
+
+def rest_sole_heights(skeleton: Skeleton) -> dict[str, float]:
+    """Height of each foot joint (ankles and toe bases) above the sole plane in the rest pose, m."""
+    rest = skeleton.rest_positions()
+    sole_z = _sole_plane(skeleton)
+    return {n: float(rest[skeleton.index(n), 2] - sole_z) for n in FOOT_JOINTS}
 
 
 def foot_boxes(skeleton: Skeleton) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:

@@ -53,11 +53,16 @@ ITERS = 10
 FIRST_ITERS = 60
 CONTACT_HEIGHT = 0.05  # m, human sole above the floor
 CONTACT_SPEED = 0.6  # m/s, human foot speed
-_ANKLE_SOLE, _TOE_SOLE = 0.08, 0.02
-try:  # the data pipeline's foot model (same numbers)
-    from physmodpo_core.data.retarget import ANKLE_SOLE_HEIGHT as _ANKLE_SOLE, TOE_SOLE_HEIGHT as _TOE_SOLE
-except ImportError:  # pragma: no cover
-    pass
+
+
+def _smpl_sole_heights() -> tuple[float, float]:
+    """(ankle, toe base) heights of the SMPL foot joints above a flat sole (:mod:`physmodpo_core.feet`)."""
+    from physmodpo_core.feet import rest_sole_heights
+    from physmodpo_core.skeleton import smpl_skeleton
+
+    h = rest_sole_heights(smpl_skeleton())
+    return min(h["left_ankle"], h["right_ankle"]), min(h["left_foot"], h["right_foot"])
+
 
 #: Upper-body keypoints and the keypoint their target hangs from.
 _UPPER_PARENT = {"spine1": "pelvis", "spine3": "pelvis", "neck": "pelvis", "head": "pelvis",
@@ -72,18 +77,11 @@ _STANCE_W = 5.0  # multiplies foot weights in stance
 
 
 def _smooth_runs(c: np.ndarray, min_len: int = 3) -> np.ndarray:
+    """``c`` without its runs of True shorter than ``min_len``."""
     c = c.copy()
-    t = 0
-    while t < len(c):
-        if c[t]:
-            e = t
-            while e < len(c) and c[e]:
-                e += 1
-            if e - t < min_len:
-                c[t:e] = False
-            t = e
-        else:
-            t += 1
+    for t, e in _runs(c):
+        if e - t < min_len:
+            c[t:e] = False
     return c
 
 
@@ -95,7 +93,8 @@ def foot_contacts(positions: np.ndarray, fps: float) -> np.ndarray:
     out = np.zeros((positions.shape[0], 2), dtype=bool)
     for k, s in enumerate(("left", "right")):
         a, t = positions[:, J[f"{s}_ankle"]], positions[:, J[f"{s}_foot"]]
-        h = np.minimum(a[:, 2] - _ANKLE_SOLE, t[:, 2] - _TOE_SOLE)
+        ankle_sole, toe_sole = _smpl_sole_heights()
+        h = np.minimum(a[:, 2] - ankle_sole, t[:, 2] - toe_sole)
         mid = 0.5 * (a + t)
         v = np.gradient(mid, axis=0) * fps if len(mid) > 1 else np.zeros_like(mid)
         out[:, k] = _smooth_runs((h < CONTACT_HEIGHT) & (np.linalg.norm(v, axis=1) < CONTACT_SPEED))
@@ -192,14 +191,15 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
     # feet: sole heights
     sole_z = {f: float(np.min(robot.sole_points[f][:, 2])) for f in robot.feet}
     side_foot = {}
+    ankle_sole, toe_sole = _smpl_sole_heights()
     for s in ("left", "right"):
         foot = robot.keypoints.get(f"{s}_ankle")
         side_foot[s] = foot
         ankle_h = -sole_z[foot]  # robot foot origin above its sole (rest frames world-aligned)
-        targ[f"{s}_ankle"] = targ[f"{s}_ankle"] + np.array([0, 0, ankle_h - scale * _ANKLE_SOLE])
+        targ[f"{s}_ankle"] = targ[f"{s}_ankle"] + np.array([0, 0, ankle_h - scale * ankle_sole])
         if f"{s}_foot" in targ:
             toe_h = float(pts[f"{s}_foot"][3][2] - pts[f"{s}_ankle"][3][2]) + ankle_h
-            targ[f"{s}_foot"] = targ[f"{s}_foot"] + np.array([0, 0, toe_h - scale * _TOE_SOLE])
+            targ[f"{s}_foot"] = targ[f"{s}_foot"] + np.array([0, 0, toe_h - scale * toe_sole])
     contacts = foot_contacts(P, motion.fps)
 
     # ---------------------------------------------------------------- orientation targets
