@@ -192,7 +192,7 @@ def load_mjmodel_into_pybullet(client: int, model, hinge_names: list[str], *, to
     """
     import pybullet as p
 
-    from ._urdf_builder import PyBulletLayout, set_qpos
+    from ._urdf_builder import PyBulletLayout, set_qpos, setup_world
 
     tmp = tempfile.mkdtemp(prefix="physmodpo_urdf_")
     try:
@@ -227,15 +227,7 @@ def load_mjmodel_into_pybullet(client: int, model, hinge_names: list[str], *, to
         name_to_link = dict(zip(bodies, link_indices))
         for a, b in exclude_pairs:
             p.setCollisionFilterPair(body, body, name_to_link[a], name_to_link[b], 0, physicsClientId=client)
-    floor_id = -1
-    if floor:
-        shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
-        floor_id = p.createMultiBody(0, shape, physicsClientId=client)
-        p.changeDynamics(floor_id, -1, lateralFriction=mu, physicsClientId=client)
-    if configure_world:
-        p.setGravity(0, 0, -9.81, physicsClientId=client)
-        if timestep:
-            p.setTimeStep(float(timestep), physicsClientId=client)
+    floor_id = setup_world(client, mu, timestep, floor=floor, configure_world=configure_world)
     layout = PyBulletLayout(joint_indices, link_indices, tuple(dyn[3]), tuple(dyn[4]), floor_id)
     if initial_qpos is not None:
         set_qpos(client, body, layout, initial_qpos)

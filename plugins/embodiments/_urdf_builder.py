@@ -197,14 +197,7 @@ def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *,
         name_to_link = {l.name: li for l, li in zip(model.links, link_indices)}
         for a, b in model.exclude:
             p.setCollisionFilterPair(body, body, name_to_link[a], name_to_link[b], 0, physicsClientId=client)
-    floor_id = -1
-    if floor:
-        shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
-        floor_id = p.createMultiBody(0, shape, physicsClientId=client)
-        p.changeDynamics(floor_id, -1, lateralFriction=mu, physicsClientId=client)
-    if configure_world:
-        p.setGravity(0, 0, -9.81, physicsClientId=client)
-        p.setTimeStep(model.timestep, physicsClientId=client)
+    floor_id = setup_world(client, mu, model.timestep, floor=floor, configure_world=configure_world)
     layout = PyBulletLayout(layout.joint_indices, layout.link_indices, layout.base_inertial_pos,
                             layout.base_inertial_orn, floor_id)
     qpos = np.zeros(7 + len(joint_indices))
@@ -212,6 +205,22 @@ def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *,
     qpos[3] = 1.0
     set_qpos(client, body, layout, qpos)
     return body, layout
+
+
+def setup_world(client: int, mu: float, timestep: float | None, *, floor: bool, configure_world: bool) -> int:
+    """Add a floor plane (friction ``mu``; -1 without one) and set gravity and the time step; returns the floor id."""
+    import pybullet as p
+
+    floor_id = -1
+    if floor:
+        shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
+        floor_id = p.createMultiBody(0, shape, physicsClientId=client)
+        p.changeDynamics(floor_id, -1, lateralFriction=mu, physicsClientId=client)
+    if configure_world:
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        if timestep:
+            p.setTimeStep(float(timestep), physicsClientId=client)
+    return floor_id
 
 
 def _xyzw(q_wxyz) -> list[float]:

@@ -135,6 +135,7 @@ class _Episode:
     def __init__(self, embodiment, model, reference, condition, params: WBCParams):
         import mujoco
 
+        from physmodpo_core.diagnostics import body_ids
         from physmodpo_core.tracking import FailureMonitor, Reference, foot_contacts_from_reference
 
         from ._wbc import ReferenceBodies, WBCGains, WholeBodyController
@@ -147,9 +148,7 @@ class _Episode:
                          com_freq=params.com_freq, cop_margin=params.cop_margin)
         self.ctrl = WholeBodyController(embodiment, model, gains)
         skel = embodiment.skeleton
-        body_of = getattr(embodiment, "body_of_joint", {}) or {}
-        self.body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_of.get(n, n))
-                         for n in skel.joint_names]
+        self.body_ids = body_ids(embodiment, model)
         self.foot_joint = [skel.index(f) if f in skel.joint_names else None for f in embodiment.feet]
         # reference foot contacts from the reference's own FK
         ref_pos = reference.positions
