@@ -238,7 +238,7 @@ class _Episode:
         errs = []
         f = int(round(t * self.target_fps))
         for bid, frames, tgt, _ in self.targets or ():
-            if f in set(frames.tolist()):
+            if np.any(frames == f):
                 errs.append(np.linalg.norm(data.xpos[bid] - tgt[f]))
         return float(np.mean(errs)) if errs else 0.0
 
