@@ -6,7 +6,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from . import data, demo, plugins, retarget, spec, track
+from . import data, demo, plugins, retarget, spec, track, train
 
 app = typer.Typer(
     name="physmodpo",
@@ -18,6 +18,7 @@ app = typer.Typer(
 app.add_typer(plugins.app, name="plugins")
 app.add_typer(spec.app, name="spec")
 app.add_typer(data.app, name="data")
+app.add_typer(train.app, name="train")
 app.command("demo")(demo.demo)
 app.command("retarget")(retarget.retarget)
 app.command("track")(track.track)

@@ -91,6 +91,33 @@ class Generator(Protocol):
     def trainable_parameters(self, selection: str = "all") -> list[Any]:
         """The torch parameters to fine-tune; ``selection`` names a group (``"all"``, ``"head"``...)."""
 
+    def draw_noise(self, motions: Sequence[Motion], conditions: Sequence[Condition], seed: int) -> tuple[Any, Any]:
+        """Draw ``(timesteps, noise)`` for a training batch, shaped for :meth:`denoising_error`.
+
+        The same seed gives the same draw; the DPO trainer calls it once per pair
+        batch and passes the result to both the winner's and the loser's error.
+        """
+
+    def sft_error(self, motions: Sequence[Motion], conditions: Sequence[Condition],
+                  timesteps: Any, noise: Any) -> Any:
+        """Per-sample supervised loss (B,) on ``motions`` (the winners) for the SFT term.
+
+        For an x0-predicting diffusion model this is :meth:`denoising_error`; an
+        autoregressive model may use its own training loss (Two-Forward).
+        """
+
+    def snapshot_reference(self) -> None:
+        """Freeze a copy of the current weights as the DPO reference model."""
+
+    def set_training(self, mode: bool) -> None:
+        """Switch dropout and similar layers between training and sampling behaviour."""
+
+    def save(self, path: str) -> None:
+        """Write the current weights (safetensors) and their config atomically to ``path``."""
+
+    def load(self, path: str) -> None:
+        """Load weights written by :meth:`save`."""
+
 
 @runtime_checkable
 class Tracker(Protocol):

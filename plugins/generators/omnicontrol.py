@@ -1,0 +1,1 @@
+"""The ``omnicontrol`` generator (issue 4; being written)."""
