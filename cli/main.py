@@ -6,7 +6,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from . import data, demo, plugins, retarget, spec, track, train
+from . import data, demo, plugins, retarget, run, spec, track, train
 
 app = typer.Typer(
     name="physmodpo",
@@ -23,6 +23,9 @@ app.command("demo")(demo.demo)
 app.command("retarget")(retarget.retarget)
 app.command("track")(track.track)
 app.command("render")(track.render)
+app.command("run")(run.run)
+app.command("evaluate")(run.evaluate_cmd)
+app.command("ablate")(run.ablate)
 
 
 def _version(value: bool) -> None:

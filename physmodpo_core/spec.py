@@ -106,7 +106,7 @@ class EvaluationSettings:
 
 
 _SETTINGS = {"data": DataSettings, "training": TrainingSettings, "evaluation": EvaluationSettings}
-_TOP = ("name", "seed", "description", *SLOTS, *_SETTINGS)
+_TOP = ("name", "seed", "description", *SLOTS, *_SETTINGS, "ablation")
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,8 @@ class Spec:
     training: TrainingSettings
     evaluation: EvaluationSettings
     raw: dict = field(repr=False, default_factory=dict)
+    #: ``physmodpo ablate`` variants: swap key -> list of values (see cli/run.py)
+    ablation: dict = field(default_factory=dict)
 
     def iter_slots(self):
         for value in self.slots.values():
@@ -220,7 +222,10 @@ def parse_spec(raw: Any, where: str = "<spec>") -> Spec:
     if not isinstance(description, str):
         raise SpecError(f"{where}: description: expected str")
     settings = {k: validate_params(cls, raw.get(k), where=where, key=k) for k, cls in _SETTINGS.items()}
-    return Spec(where, name, seed, description, slots, raw=raw, **settings)
+    ablation = raw.get("ablation") or {}
+    if not isinstance(ablation, dict) or not all(isinstance(v, list) and v for v in ablation.values()):
+        raise SpecError(f"{where}: ablation: expected a mapping of swap key -> non-empty list of values")
+    return Spec(where, name, seed, description, slots, raw=raw, ablation=dict(ablation), **settings)
 
 
 def load_spec(path: str | Path) -> Spec:
