@@ -1,0 +1,18 @@
+# Rewards added one by one (paper, ablation table): track, + slide, + m2t, + control.
+# Run: physmodpo ablate configs/ablations/rewards.yaml (one run per variant, same seeds and prompts).
+name: ablate-rewards
+seed: 0
+embodiment: {name: smpl}
+generator: {name: omnicontrol}
+tracker: {name: mujoco-wbc}
+rewards:
+  - {name: track}
+  - {name: slide}
+  - {name: m2t}
+  - {name: control}
+selector: {name: dominance}
+data: {train_split: train, n_prompts: 48, max_frames: 120, control_density: 0.25}
+training: {rounds: 1, k: 8, beta: 20.0, lambda_sft: 2.0, batch_size: 16, steps: 200, warmup_steps: 20, sample_steps: 20}
+evaluation: {split: test, n_prompts: 0, batch_size: 32, rows: [base, physmodpo], videos: 0}
+ablation:
+  rewards: [track, track+slide, track+slide+m2t, track+slide+m2t+control]
