@@ -5,14 +5,19 @@ At each control step, from the current state and the reference at that time:
 1. **desired accelerations**: PD feedback plus the reference's own acceleration, for the
    root (position and orientation, world frame), every hinge, and Cartesian tasks on the
    swing feet (and, in masked mode, on the controlled bodies);
-2. **contact forces**: the root's six equations of motion say which wrench the planted feet
-   must provide; non-negative friction-pyramid coefficients at each planted foot's sole
-   corners (friction coefficient ``mu``) that best give it (NNLS) — the body is never pushed
-   by anything but the floor;
-3. **consistent accelerations**: the weighted least-squares accelerations closest to the
-   desired ones that satisfy, exactly, the root's equations of motion under those forces and
-   zero acceleration of every planted foot (hard contact constraints, KKT solve). Tracking is
-   thereby subordinate to contacts and balance;
+2. **contacts**: the points the body may push on (sole corners of the supporting feet), each
+   with a no-slip constraint (zero acceleration; a corner still above the floor is brought
+   down onto it) and a friction pyramid (coefficient ``mu``) for its force;
+3. **accelerations and contact forces together** (``joint_qp``, the default): for given
+   pyramid coefficients ``beta`` the accelerations closest to the desired ones that satisfy,
+   exactly, the root's equations of motion and the contact constraints are a KKT solve,
+   affine in ``beta``; substituted into the tracking cost, plus a balance task on the
+   centre-of-mass acceleration (``m a = sum f + m g``, also affine in ``beta``), this gives a
+   small QP in ``beta >= 0`` alone (non-negative least squares). The body is never pushed by
+   anything but the floor, and the centre of pressure stays in the support polygon by
+   construction. (``joint_qp=False``: the older two-stage law, forces first from a
+   centroidal balance law with the centre of pressure clamped into the support polygon, then
+   the accelerations under them);
 4. **torques**: inverse dynamics of those accelerations on the actuated rows, clipped to the
    torque limits.
 
@@ -48,12 +53,16 @@ class WBCGains:
     w_target: float = 30.0
     mu: float = 0.7
     contact_damping: float = 20.0
+    contact_stiffness: float = 100.0
     force_reg: float = 1e-4
     com_freq: float = 6.0
     cop_margin: float = 0.01
     angmom_damping: float = 2.0
     moment_scale: float = 0.1
     moment_from_tasks: bool = True
+    joint_qp: bool = True
+    w_com: float = 100.0
+    w_angmom: float = 0.0
 
 
 class ReferenceBodies:
@@ -214,7 +223,7 @@ class WholeBodyController:
         a_c = acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
         g = 9.81
         a_c[2] = max(a_c[2], -0.8 * g)
-        pts = np.array([p for _, p in contacts])
+        pts = np.array([c[1] for c in contacts])
         height = max(c[2] - pts[:, 2].mean(), 0.2)
         cop = c[:2] - height / (g + a_c[2]) * a_c[:2]
         cop_clamped = _clamp_to_polygon(cop, pts[:, :2], self.g.cop_margin)
@@ -259,51 +268,92 @@ class WholeBodyController:
         a[6:] = a_ref[6:] + self.kp_j * (q_ref[7:] - q[7:]) + self.kd_j * (v_ref[6:] - v[6:])
         return a
 
-    def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None,
-              orient_tasks=()):
-        """One control step. ``data`` must be up to date (mj_forward at the current state).
+    def _kkt(self, H, E):
+        """KKT matrix of min 0.5 x'Hx - g'x subject to E x = e."""
+        nv = self.nv
+        n_eq = E.shape[0]
+        K = np.zeros((nv + n_eq, nv + n_eq))
+        K[:nv, :nv] = H
+        K[:nv, nv:] = E.T
+        K[nv:, :nv] = E
+        K[nv:, nv:] = -1e-8 * np.eye(n_eq)  # regularised: redundant constraints stay solvable
+        return K
 
-        Args:
-            contacts: (body_id, world point) of each contact the body may push on.
-            cart_tasks: (body_id, pos, vel, acc, weight) position targets.
-            orient_tasks: (body_id, world rotation (3, 3), world angular velocity, weight) targets.
-            joint_weight: optional (nv,) weights replacing the default task weighting.
-            com_ref: optional (pos, vel, acc, angular momentum, its rate) of the reference's centre
-                of mass; with it the contact forces come from a balance law (see
-                :meth:`_centroidal_forces`).
+    def _joint_qp(self, data, M, h, a_des, W, H_extra, g_extra, G_cols, eq_J, eq_b, contacts, com_ref):
+        """Accelerations and contact forces chosen together.
 
-        Returns:
-            ``(tau (nu,), qacc (nv,), info dict)``.
+        For given friction-pyramid coefficients ``beta`` the accelerations are the KKT solution
+        (tracking cost under the root's equations of motion and the no-slip contacts), affine in
+        ``beta``; substituting gives a quadratic cost in ``beta`` alone, to which the balance task
+        (centre-of-mass acceleration, itself affine in ``beta``: ``m a = sum f + m g``) is added;
+        ``beta >= 0`` (a bound-constrained QP, solved as non-negative least squares).
         """
-        mj, model, nv = self.mj, self.model, self.nv
-        _full_inertia(mj, model, data, self.M)
-        M = self.M
-        h = data.qfrc_bias - data.qfrc_passive
-        a_des = self.desired_qacc(data, q_ref, v_ref, a_ref)
-        W = self.w_diag if joint_weight is None else joint_weight
+        nv = self.nv
+        G = np.hstack(G_cols)  # (nv, nb)
+        nb = G.shape[1]
+        E = np.vstack([M[:6]] + eq_J)
+        e0 = np.r_[-h[:6], *eq_b]
+        Hq = np.diag(W) + H_extra
+        gq = W * a_des + g_extra
+        K = self._kkt(Hq, E)
+        rhs = np.zeros((nv + E.shape[0], 1 + nb))
+        rhs[:nv, 0] = gq
+        rhs[nv:, 0] = e0
+        rhs[nv:nv + 6, 1:] = G[:6]
+        try:
+            sol = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:
+            sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        q0, Q = sol[:nv, 0], sol[:nv, 1:]
+        # tracking cost 0.5 qacc' Hq qacc - gq' qacc with qacc = q0 + Q beta
+        HQ = Hq @ Q
+        Hb = Q.T @ HQ
+        gb = Q.T @ (Hq @ q0 - gq)
+        # balance: centre-of-mass acceleration from the contact forces
+        mj, model = self.mj, self.model
+        mj.mj_subtreeVel(model, data)
+        c = data.subtree_com[1].copy()
+        mj.mj_jacSubtreeCom(model, data, self.jacp, 1)
+        cd = self.jacp @ data.qvel
+        pos, vel, acc, ang_ref, ang_rate_ref = com_ref
+        a_c = acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
+        P = np.tile(self.pyramid, len(contacts)) / self.mass  # (3, nb): a_com = P beta - g
+        target = a_c + np.array([0.0, 0.0, 9.81])
+        w = self.g.w_com
+        Hb += w * P.T @ P
+        gb -= w * P.T @ target
+        if self.g.w_angmom > 0:
+            pts = np.array([ct[1] for ct in contacts])
+            d = self.pyramid.T
+            mom = np.cross((pts - c)[:, None, :], d[None, :, :]).reshape(-1, 3).T / self.mass  # (3, nb)
+            L = data.subtree_angmom[1]
+            t_des = (ang_rate_ref + self.g.angmom_damping * (ang_ref - L)) / self.mass
+            Hb += self.g.w_angmom * mom.T @ mom
+            gb -= self.g.w_angmom * mom.T @ t_des
+        Hb += self.g.force_reg * np.eye(nb) / self.mass ** 2
+        # solved for beta / mass (accelerations, order 1) so that the tolerances mean the same for any body
+        m = self.mass
+        Hs = (0.5 * m * m) * (Hb + Hb.T)
+        gs = m * gb
+        # min 0.5 x'Hx + g'x over x >= 0 as the non-negative least squares ||L'x + L^-1 g||, H = L L'
+        # (scipy's NNLS: exact active set, bitwise deterministic; proxsuite's results were not
+        # reproducible across calls to the last bits)
+        try:
+            L = np.linalg.cholesky(Hs + 1e-9 * np.trace(Hs) / nb * np.eye(nb))
+            x, _ = nnls(L.T, -np.linalg.solve(L, gs), maxiter=20 * nb)
+        except (np.linalg.LinAlgError, RuntimeError):
+            x = np.zeros(nb)
+        beta = m * x
+        if not np.all(np.isfinite(beta)):
+            beta = np.zeros(nb)
+        qacc = q0 + Q @ beta
+        gen_f = G @ beta
+        residual = float(np.linalg.norm(self.mass * (P @ beta - target)))
+        return qacc, gen_f, residual
 
-        # contact points: no-slip (zero acceleration) constraints and friction-pyramid forces
-        G_cols, eq_J, eq_b = [], [], []
-        for b, p in contacts:
-            J, jdv = self._body_jac(data, b, p, rot=False)
-            eq_J.append(J)
-            eq_b.append(-jdv - self.g.contact_damping * (J @ data.qvel))
-            G_cols.append(J.T @ self.pyramid)  # (nv, 4)
-        H_extra = np.zeros((nv, nv))
-        g_extra = np.zeros(nv)
-        for body, pos, vel, acc, weight in cart_tasks:
-            J, jdv = self._body_jac(data, body, data.xpos[body], rot=False)
-            r = acc + self.kp_f * (pos - data.xpos[body]) + self.kd_f * (vel - J @ data.qvel) - jdv
-            H_extra += weight * J.T @ J
-            g_extra += weight * J.T @ r
-        for body, rot, omega, weight in orient_tasks:
-            J6, jdv6 = self._body_jac(data, body, data.xpos[body], rot=True)
-            Jr, jdvr = J6[3:], jdv6[3:]
-            R = data.xmat[body].reshape(3, 3)
-            r = self.kp_f * _rotvec(rot @ R.T) + self.kd_f * (omega - Jr @ data.qvel) - jdvr
-            H_extra += weight * Jr.T @ Jr
-            g_extra += weight * Jr.T @ r
-
+    def _two_stage(self, data, M, h, a_des, W, H_extra, g_extra, G_cols, eq_J, eq_b, contacts, com_ref):
+        """Contact forces first (balance law or root wrench), then the accelerations under them."""
+        nv = self.nv
         # stage 1: contact forces
         if G_cols and com_ref is not None:
             G = np.hstack(G_cols)
@@ -337,6 +387,65 @@ class WholeBodyController:
             qacc = sol[:nv]
         except np.linalg.LinAlgError:
             qacc = a_des
+        return qacc, gen_f, residual, G
+
+    def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None,
+              orient_tasks=()):
+        """One control step. ``data`` must be up to date (mj_forward at the current state).
+
+        Args:
+            contacts: (body_id, world point[, height above the floor]) of each contact the body may
+                push on; a point with a positive height is accelerated down onto the floor.
+            cart_tasks: (body_id, pos, vel, acc, weight) position targets.
+            orient_tasks: (body_id, world rotation (3, 3), world angular velocity, weight) targets.
+            joint_weight: optional (nv,) weights replacing the default task weighting.
+            com_ref: optional (pos, vel, acc, angular momentum, its rate) of the reference's centre
+                of mass; with it the contact forces come from a balance law (see
+                :meth:`_centroidal_forces`).
+
+        Returns:
+            ``(tau (nu,), qacc (nv,), info dict)``.
+        """
+        mj, model, nv = self.mj, self.model, self.nv
+        _full_inertia(mj, model, data, self.M)
+        M = self.M
+        h = data.qfrc_bias - data.qfrc_passive
+        a_des = self.desired_qacc(data, q_ref, v_ref, a_ref)
+        W = self.w_diag if joint_weight is None else joint_weight
+
+        # contact points: no-slip (zero acceleration) constraints and friction-pyramid forces
+        G_cols, eq_J, eq_b = [], [], []
+        for c in contacts:
+            b, p = c[0], c[1]
+            J, jdv = self._body_jac(data, b, p, rot=False)
+            eq_J.append(J)
+            rhs = -jdv - self.g.contact_damping * (J @ data.qvel)
+            if len(c) > 2 and c[2] > 0:  # a sole point above the floor: brought down onto it
+                rhs[2] -= self.g.contact_stiffness * c[2]
+            eq_b.append(rhs)
+            G_cols.append(J.T @ self.pyramid)  # (nv, 4)
+        H_extra = np.zeros((nv, nv))
+        g_extra = np.zeros(nv)
+        for body, pos, vel, acc, weight in cart_tasks:
+            J, jdv = self._body_jac(data, body, data.xpos[body], rot=False)
+            r = acc + self.kp_f * (pos - data.xpos[body]) + self.kd_f * (vel - J @ data.qvel) - jdv
+            H_extra += weight * J.T @ J
+            g_extra += weight * J.T @ r
+        for body, rot, omega, weight in orient_tasks:
+            J6, jdv6 = self._body_jac(data, body, data.xpos[body], rot=True)
+            Jr, jdvr = J6[3:], jdv6[3:]
+            R = data.xmat[body].reshape(3, 3)
+            r = self.kp_f * _rotvec(rot @ R.T) + self.kd_f * (omega - Jr @ data.qvel) - jdvr
+            H_extra += weight * Jr.T @ Jr
+            g_extra += weight * Jr.T @ r
+
+        if G_cols and com_ref is not None and self.g.joint_qp:
+            qacc, gen_f, residual = self._joint_qp(data, M, h, a_des, W, H_extra, g_extra, G_cols, eq_J, eq_b,
+                                                   contacts, com_ref)
+            G = True
+        else:
+            qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, H_extra, g_extra, G_cols, eq_J, eq_b,
+                                                       contacts, com_ref)
         tau_full = M @ qacc + h - gen_f
         tau = np.clip(tau_full[self.act_dof], -self.tau_max, self.tau_max)
         info = {"wrench_residual": residual, "n_contacts": len(contacts),

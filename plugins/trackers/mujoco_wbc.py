@@ -5,11 +5,12 @@ actuators' force range); contacts and friction come from MuJoCo. The controller 
 :class:`~physmodpo_plugins.trackers._wbc.WholeBodyController`; reference state
 initialisation from the first frame; the control and physics rates are params.
 
-Status (work in progress, issue 3): the controller holds static and slow poses (the
-contract checks), but on real walking clips the body tips over within about a second:
-a reactive, instantaneous controller cannot recover once the reference's centre of
-pressure sits at the edge of the support foot. A short balance lookahead is the next
-step; until then this tracker is not fit for the training loop.
+Status (work in progress, issue 3): static and slow clips (bow, wave, raise hands, bye)
+track to about 1 cm, but walking and running still fail within 1-3 s (the body lags, the
+torso pitches and it falls); see ``benchmarks/quick_eval.py`` for the per-content table.
+The contacts are the sole corners the reference has down on feet that touch the floor
+(so a foot landing on an edge is turned flat rather than leaving a one-point support), and
+contact forces and accelerations are chosen together in one QP.
 
 ``mujoco-hover`` is the masked mode (the HOVER / MaskedMimic role): it follows only the
 controlled targets of the condition (joint positions at given frames) with Cartesian tasks
@@ -34,7 +35,7 @@ class WBCParams:
 
     physics_hz: int = 480  #: simulation rate
     control_hz: int = 60  #: controller rate; physics_hz must be a multiple of it
-    smooth_s: float = 0.08  #: reference smoothing before differentiation, seconds
+    smooth_s: float = 0.03  #: reference smoothing (std) of the tracked positions, seconds
     root_freq: float = 8.0  #: root feedback natural frequency, rad/s
     joint_freq: float = 12.0
     foot_freq: float = 10.0
@@ -49,10 +50,17 @@ class WBCParams:
     ll_damping: float = 0.1  #: low-level joint PD damping, seconds (kd = ll_damping * kp)
     contact_height: float = 0.035  #: reference foot planted below this sole height, m
     contact_speed: float = 0.6  #: ... and slower than this, m/s
+    release_height: float = 0.012  #: ... and, on the cleaned floor, its sole lower than this, m (0 = off)
     contacts_from_reference: bool = True  #: push only on feet the reference has planted (else on any touching foot)
+    sole_contacts: bool = True  #: push on the sole corners the reference has down (else on MuJoCo's contact points)
+    sole_tolerance: float = 0.015  #: a planted foot's sole corner is down when within this of its lowest corner, m
+    touch_distance: float = 0.01  #: a foot counts as touching when a sole corner is this close to the floor, m
     max_error: float = 0.5  #: episode ends when the mean body error exceeds this, m
     balance: bool = True  #: contact forces from the centre-of-mass balance law (else from the root PD)
     com_freq: float = 6.0  #: centre-of-mass feedback natural frequency, rad/s
+    joint_qp: bool = True  #: contact forces and accelerations in one QP (else forces first from the balance law)
+    w_com: float = 100.0  #: joint QP: weight of the centre-of-mass acceleration task
+    w_angmom: float = 0.0  #: joint QP: weight of the angular-momentum rate task (0 = off)
     cop_margin: float = 0.01  #: centre of pressure kept this far inside the support polygon, m
     step_gain: float = 0.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error
     max_step_offset: float = 0.25  #: bound on that shift, m
@@ -94,6 +102,17 @@ def prepare_model(embodiment, params: WBCParams):
     model.actuator_forcerange[:, 0] = -tau
     model.actuator_forcerange[:, 1] = tau
     return model, kp, kd
+
+
+def _one_blas_thread():
+    """A context limiting BLAS/OpenMP to one thread (threadpoolctl), or a no-op without it."""
+    import contextlib
+
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(1)
 
 
 def _angular_velocity(rot: np.ndarray, fps: float) -> np.ndarray:
@@ -145,7 +164,8 @@ class _Episode:
         self.motion = reference  # what the errors are measured against
         gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
                          params.w_root, params.w_joint, params.w_foot, params.w_target, params.mu,
-                         com_freq=params.com_freq, cop_margin=params.cop_margin)
+                         com_freq=params.com_freq, cop_margin=params.cop_margin, joint_qp=params.joint_qp,
+                         w_com=params.w_com, w_angmom=params.w_angmom)
         self.ctrl = WholeBodyController(embodiment, model, gains)
         skel = embodiment.skeleton
         self.body_ids = body_ids(embodiment, model)
@@ -161,6 +181,13 @@ class _Episode:
         self.target = reference.replace(root_pos=reference.root_pos + np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s)
+        if params.release_height > 0:
+            # a foot the reference lifts (flat, without a speed yet) is released once it has risen
+            # off the cleaned floor: held down, it would fight the reference's knee and hip
+            low = np.stack([self._sole_z(self.target, k).min(-1) for k in range(len(embodiment.feet))], -1)
+            self.ref_contact = foot_contacts_from_reference(np.where(self.ref_contact, low, np.inf), speeds,
+                                                            params.release_height, np.inf)
+        self.sole_down = self._sole_down(params.sole_tolerance)
         self.foot_ref = [ReferenceBodies(self.target.positions[:, j], reference.fps) for j in self.foot_joint]
         self.foot_rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
         self.foot_omega = [_angular_velocity(r, reference.fps) for r in self.foot_rot]
@@ -195,6 +222,20 @@ class _Episode:
             com[t] = data.subtree_com[1]
             ang[t] = data.subtree_angmom[1]
         return com, ang
+
+    def _sole_z(self, motion, k: int) -> np.ndarray:
+        """(T, P) heights of foot k's sole corners in ``motion``."""
+        j = self.foot_joint[k]
+        rot, pos = motion.world_rotations[:, j], motion.positions[:, j]
+        return (pos[:, None, :] + np.einsum("tij,pj->tpi", rot, self.ctrl.sole[k]))[..., 2]
+
+    def _sole_down(self, tol: float) -> np.ndarray:
+        """(T, F, P) which sole corners of each planted reference foot are down (near its lowest corner)."""
+        out = []
+        for k in range(len(self.foot_joint)):
+            z = self._sole_z(self.target, k)
+            out.append((z - z.min(-1, keepdims=True) < tol) & self.ref_contact[:, k, None])
+        return np.stack(out, 1)
 
     def _ref_sole_heights(self, k: int) -> np.ndarray:
         """Lowest sole-point height of foot k over the reference frames."""
@@ -247,6 +288,8 @@ class _Episode:
         frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
         out = []
         model = self.model
+        if self.p.sole_contacts:
+            return self._sole_contacts(data, frame)
         for i in range(data.ncon):
             c = data.contact[i]
             g1, g2 = int(c.geom1), int(c.geom2)
@@ -257,6 +300,37 @@ class _Episode:
             k = self.foot_index.get(b)
             if k is not None and (self.ref_contact[frame, k] or not self.p.contacts_from_reference):
                 out.append((b, np.array(c.pos)))
+        return out
+
+    def _sole_contacts(self, data, frame: int):
+        """Sole corners of the feet that touch the floor, those the reference has down: (body, point, height).
+
+        A foot touches when MuJoCo reports a floor contact on it or a sole corner is within
+        ``touch_distance`` of the floor. Corners still above the floor are brought down onto it,
+        so a foot that lands on an edge is turned flat (or onto the reference's edge) under load
+        and the support polygon is the reference's, not a single corner.
+        """
+        touching = set()
+        model = self.model
+        for i in range(data.ncon):
+            c = data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            other = g2 if g1 in self.floor_geoms else g1 if g2 in self.floor_geoms else None
+            if other is not None:
+                touching.add(int(model.geom_bodyid[other]))
+        out = []
+        for k, b in enumerate(self.ctrl.feet):
+            if self.p.contacts_from_reference and not self.ref_contact[frame, k]:
+                continue
+            pts = self.ctrl.sole_world(data, k)
+            if b not in touching and pts[:, 2].min() > self.p.touch_distance:
+                continue
+            down = self.sole_down[frame, k] if self.p.contacts_from_reference else np.ones(len(pts), bool)
+            if not down.any():
+                down = pts[:, 2] <= pts[:, 2].min() + 1e-9
+            for p_, d in zip(pts, down):
+                if d:
+                    out.append((b, p_, max(float(p_[2]), 0.0)))
         return out
 
     def centroidal_ref(self, t: float):
@@ -272,7 +346,7 @@ class _Episode:
         if self.p.w_foot_orientation <= 0:
             return []
         frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
-        touching = {b for b, _ in contacts}
+        touching = {c[0] for c in contacts}
         return [(b, self.foot_rot[k][frame], self.foot_omega[k][frame], self.p.w_foot_orientation)
                 for k, b in enumerate(self.ctrl.feet) if b in touching and self.ref_contact[frame, k]]
 
@@ -298,7 +372,7 @@ class _Episode:
 
     def cart_tasks(self, data, t: float, contacts):
         tasks = []
-        supporting = {b for b, _ in contacts}
+        supporting = {c[0] for c in contacts}
         off = self.step_offset(data, t) if len(supporting) < len(self.ctrl.feet) else np.zeros(3)
         for k, b in enumerate(self.ctrl.feet):
             if b not in supporting:
@@ -413,7 +487,8 @@ class MujocoWBC:
         info = {"tracker": self.name, "simulator": self.simulator, "physics_hz": self.params.physics_hz,
                 "control_hz": self.params.control_hz, "seed": seed}
         try:
-            return self._track(reference, embodiment, condition, info, t0)
+            with _one_blas_thread():  # small dense solves: threads only cost time
+                return self._track(reference, embodiment, condition, info, t0)
         except Exception as e:  # a tracker never crashes the loop
             mon = FailureMonitor()
             mon.reason, mon.frame = f"exception: {type(e).__name__}: {e}", 0

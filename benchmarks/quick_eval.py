@@ -1,0 +1,125 @@
+"""Quick tracker evaluation: success rate and mean body error per content label on a split.
+
+    python benchmarks/quick_eval.py                                   # mujoco-wbc, SMPL, test split
+    python benchmarks/quick_eval.py --set control_hz=120 --jobs 2     # params overrides, two processes
+    python benchmarks/quick_eval.py --only walk,run --seconds 4       # some contents, first 4 s of each clip
+
+Acrobatic clips are left out (see ``track_real.ACROBATIC``). Prints one row per content,
+the totals, the failure reasons and the speed (tracked seconds per wall second per process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+ACROBATIC = ("backflip", "cartwheel", "roll", "getup", "get-up", "crawl", "spinkick", "spin")
+
+
+def _parse_value(s: str):
+    for cast in (int, float):
+        try:
+            return cast(s)
+        except ValueError:
+            pass
+    if s.lower() in ("true", "false"):
+        return s.lower() == "true"
+    return s
+
+
+_STATE: dict = {}
+
+
+def _work(job):
+    i, tracker_name, emb_name, overrides, seconds = job
+    from physmodpo_core import get_registry
+    from physmodpo_core.data.dataset import load_default
+
+    key = (tracker_name, emb_name, tuple(sorted(overrides.items())))
+    if _STATE.get("key") != key:
+        reg = get_registry()
+        _STATE["key"] = key
+        _STATE["tracker"] = reg.create("tracker", tracker_name, overrides)
+        _STATE["emb"] = reg.create("embodiment", emb_name, {})
+        _STATE["clips"] = load_default(_STATE.get("split", "test"))
+    m = _STATE["clips"][i]
+    if seconds > 0:
+        m = m.slice(0, min(m.n_frames, int(seconds * m.fps) + 1))
+    emb = _STATE["emb"]
+    ref = emb.retarget(m) if emb_name != "smpl" else m
+    t0 = time.perf_counter()
+    r = _STATE["tracker"].track(ref, emb)
+    wall = time.perf_counter() - t0
+    err = r.diagnostics["body_pos_error"]
+    return (i, str(m.meta.get("content", "?")), bool(r.success), float(np.mean(err)), float(np.max(err)),
+            r.failure_reason, int(r.failure_frame), r.motion.n_frames / m.fps, wall, m.name)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tracker", default="mujoco-wbc")
+    ap.add_argument("--embodiment", default="smpl")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--set", action="append", default=[], help="param override key=value (repeatable)")
+    ap.add_argument("--only", default="", help="comma-separated content labels (substring match)")
+    ap.add_argument("--seconds", type=float, default=0.0, help="track only the first seconds of each clip")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--verbose", action="store_true", help="one line per clip")
+    args = ap.parse_args(argv)
+
+    from physmodpo_core.data.dataset import load_default
+
+    overrides = {}
+    for kv in args.set:
+        if "=" not in kv:
+            raise SystemExit(f"--set expects key=value, got {kv!r}")
+        k, v = kv.split("=", 1)
+        overrides[k] = _parse_value(v)
+    _STATE["split"] = args.split
+    clips = load_default(args.split)
+    only = [s for s in args.only.split(",") if s]
+    idx = [i for i, m in enumerate(clips)
+           if not any(a in str(m.meta.get("content", "")) for a in ACROBATIC)
+           and (not only or any(s in str(m.meta.get("content", "")) for s in only))]
+    jobs = [(i, args.tracker, args.embodiment, overrides, args.seconds) for i in idx]
+    t0 = time.perf_counter()
+    if args.jobs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(args.jobs) as pool:
+            rows = list(pool.imap_unordered(_work, jobs))
+    else:
+        rows = [_work(j) for j in jobs]
+    elapsed = time.perf_counter() - t0
+    rows.sort()
+    groups = collections.defaultdict(list)
+    for r in rows:
+        groups[r[1]].append(r)
+        if args.verbose:
+            print(f"  {r[9]:<48} {'ok ' if r[2] else 'FAIL'} mean {100 * r[3]:5.1f} cm max {100 * r[4]:5.1f} cm "
+                  f"{r[7]:5.1f} s {r[5]} @ {r[6]}")
+    print(f"{'content':<22} {'clips':>5} {'success':>8} {'mean cm':>8} {'max cm':>8}")
+    for k in sorted(groups):
+        g = groups[k]
+        print(f"{k:<22} {len(g):>5} {np.mean([r[2] for r in g]):>8.2f} {100 * np.mean([r[3] for r in g]):>8.1f} "
+              f"{100 * np.max([r[4] for r in g]):>8.1f}")
+    print(f"{'ALL':<22} {len(rows):>5} {np.mean([r[2] for r in rows]):>8.3f} "
+          f"{100 * np.mean([r[3] for r in rows]):>8.1f} {100 * np.max([r[4] for r in rows]):>8.1f}")
+    reasons = collections.Counter(r[5] for r in rows if not r[2])
+    if reasons:
+        print("failures:", dict(reasons))
+    tracked, wall = sum(r[7] for r in rows), sum(r[8] for r in rows)
+    print(f"speed: {tracked / max(wall, 1e-9):.1f}x real time per process ({tracked:.0f} s tracked, "
+          f"{elapsed:.0f} s elapsed, {args.jobs} job(s))")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
