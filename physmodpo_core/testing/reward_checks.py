@@ -45,3 +45,12 @@ def check_failed_track_gets_worst(plugin, info):
     s = np.asarray(plugin.score([failed_result(results[0].reference)] + results, [conds[0]] + conds))
     assert s[0] == worst, f"a failed track scored {s[0]}, expected worst={worst}"
     assert np.all(s[1:] >= worst), f"a successful track scored below worst: {s[1:]} < {worst}"
+
+
+@check("reward")
+def check_failed_only_and_empty_batches(plugin, info):
+    results, conds = _batch()
+    s = np.asarray(plugin.score([failed_result(results[0].reference)], [conds[0]]))
+    assert s.shape == (1,) and s[0] == float(plugin.worst), f"a batch of one failed track scored {s}"
+    e = np.asarray(plugin.score([], []))
+    assert e.shape == (0,), f"an empty batch gave shape {e.shape}, expected (0,)"

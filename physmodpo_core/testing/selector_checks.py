@@ -47,3 +47,20 @@ def check_identical_scores_give_no_pair(plugin, info):
     cond, motions, _ = _candidates()
     same = [RewardScores({"a": -0.3, "b": -0.3})] * 3
     assert plugin.select(cond, motions, same, [True] * 3) is None, "identical candidates produced a pair"
+
+
+@check("selector")
+def check_meta_names_the_candidates(plugin, info):
+    cond, motions, scores = _candidates()
+    pair = plugin.select(cond, motions, scores, [True] * 3)
+    assert pair is not None, "a clearly dominating candidate gave no pair"
+    w, lo = pair.meta.get("winner"), pair.meta.get("loser")
+    assert isinstance(w, int) and isinstance(lo, int), f"pair.meta must hold int winner/loser indices, got {pair.meta}"
+    assert motions[w] is pair.winner and motions[lo] is pair.loser, "meta indices do not point at winner and loser"
+    assert pair.winner_scores is scores[w] and pair.loser_scores is scores[lo], "pair scores are not the candidates'"
+
+
+@check("selector")
+def check_all_failed_gives_no_pair(plugin, info):
+    cond, motions, scores = _candidates()
+    assert plugin.select(cond, motions, scores, [False] * 3) is None, "a pair was built although every track failed"
