@@ -37,7 +37,8 @@ def check(kind: str):
 
 
 def _import_check_modules() -> None:
-    from . import common_checks, embodiment_checks, reward_checks, selector_checks, tracker_checks  # noqa: F401
+    from . import (common_checks, embodiment_checks, generator_checks, reward_checks,  # noqa: F401
+                   selector_checks, tracker_checks)
 
 
 def checks_for(kind: str) -> list[Callable]:
