@@ -10,9 +10,7 @@ from physmodpo_core.spec import load_spec, resolve_spec
 CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs").rglob("*.yaml"))
 # Plugins whose issues have not landed yet (loop: issue 4; text-to-motion: issue 5).
 # Remove a name here when its plugin lands: the test then requires the specs to resolve fully.
-PENDING = {("generator", "omnicontrol"), ("generator", "motionstreamer"),
-           ("reward", "track"), ("reward", "slide"), ("reward", "m2t"), ("reward", "control"),
-           ("selector", "dominance")}
+PENDING: set = set()
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=[str(p.relative_to(p.parents[1])) for p in CONFIGS])
