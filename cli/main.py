@@ -6,7 +6,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from . import data, demo, plugins, retarget, run, spec, track, train
+from . import data, demo, generate, plugins, retarget, run, spec, track, train
 
 app = typer.Typer(
     name="physmodpo",
@@ -23,6 +23,7 @@ app.command("demo")(demo.demo)
 app.command("retarget")(retarget.retarget)
 app.command("track")(track.track)
 app.command("render")(track.render)
+app.command("generate")(generate.generate)
 app.command("run")(run.run)
 app.command("evaluate")(run.evaluate_cmd)
 app.command("ablate")(run.ablate)

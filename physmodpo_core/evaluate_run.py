@@ -128,7 +128,7 @@ def _row_motions(run: Run, row: str, conds: list[Condition], real: list[Motion])
         ckpt = _checkpoint_for(run, row)
         gen = run.generator("eval")
         if ckpt is None:
-            gen = run.spec.build("generator")  # the pretrained weights
+            gen = run.build_generator()  # the pretrained weights
             run._generators["eval"] = gen
         else:
             if not st.exists(ckpt):

@@ -25,6 +25,7 @@ stopped. Layout::
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -167,8 +168,17 @@ class Run:
     def generator(self, which: str = "dpo"):
         """The generator copy for a branch: "dpo", "sft" or "base" (each its own weights)."""
         if which not in self._generators:
-            self._generators[which] = self.spec.build("generator")
+            self._generators[which] = self.build_generator()
         return self._generators[which]
+
+    def build_generator(self):
+        """A fresh generator from the spec (pretrained weights); ``training.sample_steps`` sets its DDIM steps."""
+        from .registry import get_registry
+
+        info, params = self.spec.plugins["generator"]
+        if dataclasses.is_dataclass(params) and any(f.name == "sample_steps" for f in dataclasses.fields(params)):
+            params = dataclasses.replace(params, sample_steps=self.spec.spec.training.sample_steps)
+        return get_registry().create("generator", info.name, params)
 
     @property
     def rewards(self):

@@ -82,7 +82,7 @@ class TrainingSettings:
     warmup_steps: int = 20
     grad_clip: float = 1.0
     train_params: str = "all"  #: parameter group handed to Generator.trainable_parameters
-    sample_steps: int = 50  #: DDIM steps when sampling candidates
+    sample_steps: int = 50  #: DDIM steps when sampling (sets the generator's ``sample_steps`` param if it has one)
 
     def __post_init__(self):
         if self.rounds < 0 or self.k < 2 or self.batch_size < 1 or self.steps < 0 or self.warmup_steps < 0:
