@@ -17,7 +17,6 @@ seeds and prompts, and prints one comparison table. A swap key is a slot (``trac
 from __future__ import annotations
 
 import itertools
-import sys
 from pathlib import Path
 from typing import Annotated, List, Optional
 
@@ -27,8 +26,6 @@ from .common import CLIError, domain_errors
 
 
 def _resolve(spec_path: Path, overrides: dict | None = None):
-    import yaml
-
     from physmodpo_core.spec import load_spec, parse_spec, resolve_spec, spec_with_overrides
 
     spec = load_spec(spec_path)

@@ -10,6 +10,6 @@ rewards:
   - {name: slide}
   - {name: m2t}
 selector: {name: dominance}
-data: {split: test, train_split: train}
+data: {split: test, train_split: train, control_density: 0.0}
 training: {rounds: 1, k: 12, beta: 5.0, lambda_sft: 1.0, batch_size: 32, lr: 1.0e-6, steps: 5000, warmup_steps: 500, train_params: head}
 evaluation: {split: test, rows: [real, base, sft, physmodpo], batch_size: 32}

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -231,7 +231,7 @@ def _plots(run: Run) -> None:
                     ax.hist(lo, bins=bins, alpha=0.6, label="loser", color="tab:red")
                     ax.hist(w, bins=bins, alpha=0.6, label="winner", color="tab:green")
                 ax.set_title(f"round {r}: {n}", fontsize=9)
-                if r == 1 and j == 0:
+                if r == 1 and j == 0 and w:
                     ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(_tmp_png(out / "rewards.png"))
@@ -255,7 +255,8 @@ def _plots(run: Run) -> None:
                 ax.set_title(key)
         hd = st.read_json(f"round-{r}/history.json") if st.exists(f"round-{r}", "history.json") else []
         offset += len(hd)
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(_tmp_png(out / "training.png"))
     plt.close(fig)

@@ -56,17 +56,16 @@ in the latent (unit vectors, so MM-Dist lies in [0, 2]), and MM-Dist;
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from .checkpoint import save_checkpoint, sha256_file
 from .representation import FEATURE_DIM, LAYOUT, Normalizer, encode
 from .text import TEXT_DIM, encode_texts
 from .types import CANONICAL_FPS, Motion, MotionError
@@ -270,14 +269,6 @@ def default_checkpoint(role: str) -> Path:
     return default_path().parent / "models" / f"evaluator-{_check_role(role)}.safetensors"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 _CACHE: dict[tuple, Evaluator] = {}
 
 
@@ -317,7 +308,7 @@ def load_evaluator(role: str = "reward", path: str | os.PathLike | None = None) 
     if config.get("role") != role:
         raise ValueError(f"{p}: this checkpoint is the {config.get('role')!r} evaluator, not {role!r} "
                          "(the reward and the judge must stay different models)")
-    sha = _sha256(p)
+    sha = sha256_file(p)
     if config.get("sha256") and config["sha256"] != sha:
         raise ValueError(f"{p}: corrupt evaluator checkpoint (its SHA-256 does not match the config)")
     try:
@@ -345,33 +336,13 @@ def load_evaluator(role: str = "reward", path: str | os.PathLike | None = None) 
 def _save_checkpoint(out_dir: Path, role: str, motion_net, text_net, norm: Normalizer, config: dict) -> Path:
     """Write ``evaluator-<role>.safetensors`` and ``.json`` atomically (temp files, then rename)."""
     import torch
-    from safetensors.torch import save_file
-
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"evaluator-{role}.safetensors"
     tensors = {f"motion.{k}": v.detach().contiguous().clone() for k, v in motion_net.state_dict().items()}
     tensors.update({f"text.{k}": v.detach().contiguous().clone() for k, v in text_net.state_dict().items()})
     tensors["normalizer.mean"] = torch.from_numpy(np.asarray(norm.mean, np.float32).copy())
     tensors["normalizer.std"] = torch.from_numpy(np.asarray(norm.std, np.float32).copy())
-    fd, tmp_w = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=out_dir)
-    os.close(fd)
-    fd, tmp_c = tempfile.mkstemp(prefix=f".{target.stem}.json.", suffix=".tmp", dir=out_dir)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp_w, metadata={"format": FORMAT, "role": role})
-        config = dict(config, sha256=_sha256(Path(tmp_w)))
-        Path(tmp_c).write_text(json.dumps(config, indent=1, sort_keys=False) + "\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        for t in (tmp_w, tmp_c):
-            os.chmod(t, 0o666 & ~umask)
-        os.replace(tmp_w, target)
-        os.replace(tmp_c, target.with_suffix(".json"))
-    finally:
-        for t in (tmp_w, tmp_c):
-            if os.path.exists(t):
-                os.unlink(t)
-    return target
+    return save_checkpoint(target, tensors, config, metadata={"format": FORMAT, "role": role})
 
 
 # ---------------------------------------------------------------------------------------------- metrics
