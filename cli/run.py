@@ -124,6 +124,50 @@ def _spec_swaps(ablation: dict) -> list[tuple[str, list]]:
     return out
 
 
+#: training settings that change nothing before the first optimiser step
+_TRAIN_ONLY = {"beta", "lambda_sft", "dpo_weight", "lr", "weight_decay", "batch_size", "steps", "warmup_steps",
+               "grad_clip", "train_params"}
+
+
+def _share_unchanged(src: Path, dst: Path, keys: set[str]) -> None:
+    """Hard-link into ``dst`` the stages of ``src`` that the swapped ``keys`` cannot change.
+
+    Variants of an ablation share seeds and prompts, so stages upstream of every swapped key
+    are identical: the first round's samples and tracks when only training settings, the
+    selector or the rewards change (its scores too when the rewards do not change), and the
+    evaluation rows that involve no fine-tuned model (real clips, the physics-only baseline,
+    the base generator) whenever the tracker, generator, data and evaluation stay the same.
+    """
+    import os
+
+    def train_only(k: str) -> bool:
+        return k.startswith("training.") and k.split(".", 1)[1] in _TRAIN_ONLY
+
+    upstream_same = all(train_only(k) or k in ("selector", "rewards") or k.startswith(("selector.", "rewards"))
+                        for k in keys)
+    if not upstream_same or not src.exists():
+        return
+    rel = ["round-1/samples.npz", "round-1/tracks", "eval/real", "eval/baseline", "eval/base"]
+    if not any(k == "rewards" or k.startswith("rewards") for k in keys):
+        rel.append("round-1/scores.json")
+    for r in rel:
+        s = src / r
+        if not s.exists():
+            continue
+        files = [s] if s.is_file() else [p for p in s.rglob("*") if p.is_file()]
+        for f in files:
+            d = dst / f.relative_to(src)
+            if d.exists():
+                continue
+            d.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.link(f, d)
+            except OSError:
+                import shutil
+
+                shutil.copy2(f, d)
+
+
 def _slug(overrides: dict) -> str:
     parts = []
     for k, v in overrides.items():
@@ -158,9 +202,13 @@ def ablate(
         overrides = {k: v for (k, _), v in zip(swaps, combo)}
         variants.append((overrides, _resolve(spec, overrides)))  # every variant is checked before any runs
     table: dict[str, dict] = {}
+    first = None
     for overrides, resolved in variants:
         name = _slug(overrides)
         typer.echo(f"== variant {name}", err=True)
+        if first is not None:
+            _share_unchanged(out / first, out / name, set(overrides))
+        first = first or name
         r = run_loop(resolved, out / name, workers=workers)
         rows = evaluate_run(r, videos=videos)
         last = f"physmodpo-r{resolved.spec.training.rounds}"

@@ -1,4 +1,7 @@
-# The paper's spatial-control protocol (section 4): K = 12, 3 rounds, beta = 20, lambda_SFT = 2.
+# The paper's spatial-control protocol (section 4): OmniControl-style generator, cross control,
+# rewards {track, slide, m2t, control}, dominance, K = 12, 3 rounds, beta = 20, lambda_SFT = 2.
+# Sized for a CPU: 48 training prompts of at most 4 s and 300 optimiser steps of 16 pairs per round
+# (the paper: all of HumanML3D's training prompts, batch 64, 4000 steps, 200 warm-up).
 name: spatial-control
 seed: 0
 embodiment: {name: smpl}
@@ -10,6 +13,6 @@ rewards:
   - {name: m2t}
   - {name: control}
 selector: {name: dominance}
-data: {split: test, train_split: train, control_density: 0.25}
-training: {rounds: 3, k: 12, beta: 20.0, lambda_sft: 2.0, batch_size: 64, steps: 4000, warmup_steps: 200, sample_steps: 50}
-evaluation: {split: test, batch_size: 32, diversity_pairs: 300, success_threshold: 0.5}
+data: {train_split: train, n_prompts: 48, max_frames: 120, control_density: 0.25}
+training: {rounds: 3, k: 12, beta: 20.0, lambda_sft: 2.0, batch_size: 16, lr: 1.0e-5, steps: 300, warmup_steps: 30, sample_steps: 20}
+evaluation: {split: test, batch_size: 32, diversity_pairs: 300, success_threshold: 0.5, videos: 3}

@@ -1,5 +1,7 @@
-# The paper's text-to-motion protocol: MotionStreamer, head-only DPO, rewards {track, slide, m2t},
-# beta = 5, lambda_SFT = 1.
+# The paper's text-to-motion protocol: MotionStreamer, only the diffusion head trained,
+# rewards {track, slide, m2t}, dominance, K = 12, beta = 5, lambda_SFT = 1, rows real / base / SFT / PhysMoDPO.
+# Sized for a CPU: 64 training prompts of at most 4 s, 300 steps of 16 pairs at lr 1e-5 (the paper:
+# every HumanML3D training prompt, batch 32, 5000 steps at lr 1e-6 with 500 warm-up).
 name: text-to-motion
 seed: 0
 embodiment: {name: smpl}
@@ -10,6 +12,6 @@ rewards:
   - {name: slide}
   - {name: m2t}
 selector: {name: dominance}
-data: {split: test, train_split: train, control_density: 0.0}
-training: {rounds: 1, k: 12, beta: 5.0, lambda_sft: 1.0, batch_size: 32, lr: 1.0e-6, steps: 5000, warmup_steps: 500, train_params: head}
-evaluation: {split: test, rows: [real, base, sft, physmodpo], batch_size: 32}
+data: {train_split: train, n_prompts: 64, max_frames: 120, control_density: 0.0}
+training: {rounds: 1, k: 12, beta: 5.0, lambda_sft: 1.0, batch_size: 16, lr: 1.0e-5, steps: 300, warmup_steps: 30, train_params: head, sample_steps: 50}
+evaluation: {split: test, rows: [real, base, sft, physmodpo], batch_size: 32, videos: 3}

@@ -118,3 +118,18 @@ def test_standing_reference_stands_where_the_targets_start():
     assert ref.n_frames == 20
     assert np.allclose(ref.root_pos[:, :2], [1.5, -2.0])
     assert np.allclose(np.diff(ref.positions, axis=0), 0.0)
+
+
+def test_ablate_runs_each_variant_and_shares_what_it_cannot_change(tiny_run, cli_env_module, tmp_path):
+    spec, _, first = tiny_run
+    assert first.returncode == 0
+    out = tmp_path / "abl"
+    r = cli("ablate", str(spec), "--swap", "training.beta=5,50", "--out", str(out), env=cli_env_module)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "| beta=5 |" in r.stdout and "| beta=50 |" in r.stdout and "| base |" in r.stdout
+    a, b = out / "beta=5", out / "beta=50"
+    # same prompts and seeds: the first round's candidates are the very same file, training differs
+    assert (a / "round-1" / "samples.npz").stat().st_ino == (b / "round-1" / "samples.npz").stat().st_ino
+    assert json.loads((a / "spec.json").read_text())["training"]["beta"] == 5.0
+    assert json.loads((b / "spec.json").read_text())["training"]["beta"] == 50.0
+    assert (out / "ablation.md").exists()
