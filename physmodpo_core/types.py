@@ -24,6 +24,7 @@ __all__ = [
     "RewardScores",
     "PreferencePair",
     "MotionError",
+    "check_conditions",
 ]
 
 #: Frame rate every importer resamples to and every generator produces.
@@ -276,3 +277,16 @@ class PreferencePair:
     loser_scores: RewardScores
     gap: float = 0.0
     meta: Mapping[str, Any] = field(default_factory=dict)
+
+
+def check_conditions(conditions, fps: float = CANONICAL_FPS, who: str = "this generator") -> list:
+    """``conditions`` as a non-empty list of :class:`Condition` at ``fps``; a one-line ValueError otherwise."""
+    conditions = list(conditions)
+    if not conditions:
+        raise ValueError("no conditions given")
+    for i, c in enumerate(conditions):
+        if not isinstance(c, Condition):
+            raise ValueError(f"conditions[{i}] is a {type(c).__name__}, not a Condition")
+        if abs(c.fps - fps) > 1e-6:
+            raise ValueError(f"condition {c.id!r} is at {c.fps} fps; {who} works at {fps:g} fps")
+    return conditions

@@ -198,17 +198,9 @@ class MotionStreamer:
 
     @staticmethod
     def _check_conditions(conditions) -> list:
-        from physmodpo_core.types import Condition
+        from physmodpo_core.types import check_conditions
 
-        conditions = list(conditions)
-        if not conditions:
-            raise ValueError("no conditions given")
-        for i, c in enumerate(conditions):
-            if not isinstance(c, Condition):
-                raise ValueError(f"conditions[{i}] is a {type(c).__name__}, not a Condition")
-            if abs(c.fps - FPS) > 1e-6:
-                raise ValueError(f"condition {c.id!r} is at {c.fps} fps; motionstreamer works at 30 fps")
-        return conditions
+        return check_conditions(conditions, who="motionstreamer")
 
     def _latents(self, motions):
         """Standardised latents (B, L, 16) of motions (canonicalised, encoded by the frozen TAE), valid (B, L)."""

@@ -247,17 +247,9 @@ class OmniControl:
 
     @staticmethod
     def _check_conditions(conditions) -> list:
-        from physmodpo_core.types import Condition
+        from physmodpo_core.types import check_conditions
 
-        conditions = list(conditions)
-        if not conditions:
-            raise ValueError("no conditions given")
-        for i, c in enumerate(conditions):
-            if not isinstance(c, Condition):
-                raise ValueError(f"conditions[{i}] is a {type(c).__name__}, not a Condition")
-            if abs(c.fps - 30.0) > 1e-6:
-                raise ValueError(f"condition {c.id!r} is at {c.fps} fps; omnicontrol works at 30 fps")
-        return conditions
+        return check_conditions(conditions, who="omnicontrol")
 
     # ------------------------------------------------------------------ sampling
     def denoise(self, model, x_t, t, text, text_keep, valid, hint=None, has_control=None):
