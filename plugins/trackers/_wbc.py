@@ -203,6 +203,15 @@ class WholeBodyController:
             return np.vstack([self.jacp, self.jacr]), np.vstack([self.jdp, self.jdr]) @ data.qvel
         return self.jacp.copy(), self.jdp @ data.qvel
 
+    def _com_feedback(self, data, com_ref):
+        """The simulated centre of mass, its velocity, and the desired CoM acceleration (reference + PD)."""
+        self.mj.mj_subtreeVel(self.model, data)
+        c = data.subtree_com[1].copy()
+        self.mj.mj_jacSubtreeCom(self.model, data, self.jacp, 1)
+        cd = self.jacp @ data.qvel
+        pos, vel, acc = com_ref[0], com_ref[1], com_ref[2]
+        return c, cd, acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
+
     def _centroidal_forces(self, data, G_cols, contacts, com_ref, desired_wrench=None):
         """Contact forces that move the centre of mass as a balance law says.
 
@@ -214,13 +223,8 @@ class WholeBodyController:
         coefficients realise that wrench as well as they can (NNLS).
         Returns ``(beta, residual)``.
         """
-        mj, model = self.mj, self.model
-        mj.mj_subtreeVel(model, data)
-        c = data.subtree_com[1].copy()
-        mj.mj_jacSubtreeCom(model, data, self.jacp, 1)
-        cd = self.jacp @ data.qvel
-        pos, vel, acc, ang_ref, ang_rate_ref = com_ref
-        a_c = acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
+        c, cd, a_c = self._com_feedback(data, com_ref)
+        ang_ref, ang_rate_ref = com_ref[3], com_ref[4]
         g = 9.81
         a_c[2] = max(a_c[2], -0.8 * g)
         pts = np.array([c[1] for c in contacts])
@@ -310,13 +314,8 @@ class WholeBodyController:
         Hb = Q.T @ HQ
         gb = Q.T @ (Hq @ q0 - gq)
         # balance: centre-of-mass acceleration from the contact forces
-        mj, model = self.mj, self.model
-        mj.mj_subtreeVel(model, data)
-        c = data.subtree_com[1].copy()
-        mj.mj_jacSubtreeCom(model, data, self.jacp, 1)
-        cd = self.jacp @ data.qvel
-        pos, vel, acc, ang_ref, ang_rate_ref = com_ref
-        a_c = acc + self.kp_c * (pos - c) + self.kd_c * (vel - cd)
+        c, cd, a_c = self._com_feedback(data, com_ref)
+        ang_ref, ang_rate_ref = com_ref[3], com_ref[4]
         P = np.tile(self.pyramid, len(contacts)) / self.mass  # (3, nb): a_com = P beta - g
         target = a_c + np.array([0.0, 0.0, 9.81])
         w = self.g.w_com
