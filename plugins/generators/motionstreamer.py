@@ -41,7 +41,6 @@ setting), so the transformer then runs without building a graph.
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +49,8 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from physmodpo_core import hookimpl
+
+from ._reference import FrozenReference
 
 __all__ = ["MotionStreamerParams", "MotionStreamer", "default_checkpoint", "train_motionstreamer", "stream",
            "PARAM_GROUPS"]
@@ -120,7 +121,7 @@ def _frames_at_30(m) -> int:
     return m.n_frames if abs(m.fps - FPS) < 1e-6 else m.resample(FPS).n_frames
 
 
-class MotionStreamer:
+class MotionStreamer(FrozenReference):
     """The generator (see the module docstring); implements the Generator protocol."""
 
     name = "motionstreamer"
@@ -515,27 +516,10 @@ class MotionStreamer:
         t = torch.randint(0, self.schedule.n, (len(motions),), generator=gen)
         return t, torch.randn(len(motions), n, 16, generator=gen)
 
-    def denoising_error(self, motions, conditions, timesteps, noise, *, reference: bool = False):
-        """Per-sample x0 error of the head (B,), mean over valid latents and channels, teacher-forced context."""
-        if not reference:
-            return self._error(self.model, motions, conditions, timesteps, noise)
-        if self.reference_model is None:
-            raise ValueError("no reference model: call snapshot_reference() first")
-        with self._torch.no_grad():
-            return self._error(self.reference_model, motions, conditions, timesteps, noise)
-
     def sft_error(self, motions, conditions, timesteps, noise):
         """The Two-Forward loss (B,) on ``motions``: second-pass head error with ``two_forward_share`` of
         the input latents replaced by first-pass predictions (drawn from a seed derived from ``timesteps``)."""
         return self._error(self.model, motions, conditions, timesteps, noise, share=self.params.two_forward_share)
-
-    def snapshot_reference(self) -> None:
-        """Freeze a deep copy of the transformer and head (eval mode, no gradients) as the DPO reference."""
-        ref = copy.deepcopy(self.model)
-        ref.eval()
-        for q in ref.parameters():
-            q.requires_grad_(False)
-        self.reference_model = ref
 
     def trainable_parameters(self, selection: str = "all") -> list:
         """``"head"`` (the diffusion head: the paper's setting), ``"transformer"`` or ``"all"``.

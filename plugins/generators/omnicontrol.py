@@ -35,7 +35,6 @@ Differences from the public OmniControl, on purpose:
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import tempfile
@@ -46,6 +45,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from physmodpo_core import hookimpl
+
+from ._reference import FrozenReference
 
 __all__ = ["OmniControlParams", "OmniControl", "default_checkpoint"]
 
@@ -126,7 +127,7 @@ def _atomic_write(path: Path, write) -> None:
         raise
 
 
-class OmniControl:
+class OmniControl(FrozenReference):
     """The generator (see the module docstring); implements the Generator protocol."""
 
     name = "omnicontrol"
@@ -479,26 +480,9 @@ class OmniControl:
         v = valid.float()[..., None]
         return ((pred - x0) ** 2 * v).sum((1, 2)) / (v.sum((1, 2)) * d)
 
-    def denoising_error(self, motions, conditions, timesteps, noise, *, reference: bool = False):
-        """Per-sample mean squared error (B,) of the x0 prediction over valid frames and features."""
-        if not reference:
-            return self._error(self.model, motions, conditions, timesteps, noise)
-        if self.reference_model is None:
-            raise ValueError("no reference model: call snapshot_reference() first")
-        with self._torch.no_grad():
-            return self._error(self.reference_model, motions, conditions, timesteps, noise)
-
     def sft_error(self, motions, conditions, timesteps, noise):
         """The supervised loss of an x0 predictor: its denoising error on the model."""
         return self.denoising_error(motions, conditions, timesteps, noise)
-
-    def snapshot_reference(self) -> None:
-        """Freeze a deep copy of the current weights (eval mode, no gradients) as the DPO reference."""
-        ref = copy.deepcopy(self.model)
-        ref.eval()
-        for q in ref.parameters():
-            q.requires_grad_(False)
-        self.reference_model = ref
 
     def trainable_parameters(self, selection: str = "all") -> list:
         """``"all"``, ``"control"`` (the control branch) or ``"denoiser"`` (everything else)."""
