@@ -126,13 +126,13 @@ def _row_motions(run: Run, row: str, conds: list[Condition], real: list[Motion])
         motions = [standing_reference(c, pose) for c in conds]
     else:
         ckpt = _checkpoint_for(run, row)
-        gen = run.generator("eval")
         if ckpt is None:
             gen = run.build_generator()  # the pretrained weights
             run._generators["eval"] = gen
         else:
             if not st.exists(ckpt):
                 raise ValueError(f"{st.path(ckpt)}: missing; run the rounds first (physmodpo run)")
+            gen = run.generator("eval")
             gen.load(str(st.path(ckpt)))
         gen.set_training(False)
         _log(f"[eval] sampling {row}")

@@ -235,8 +235,9 @@ class Run:
         t0 = time.perf_counter()
         if st.exists(rd, "pairs.json"):
             records = st.read_json(f"{rd}/pairs.json")["pairs"]
-            scores = {n: np.asarray(v) for n, v in st.read_json(f"{rd}/scores.json")["scores"].items()}
-            success = np.asarray(st.read_json(f"{rd}/scores.json")["success"], bool)
+            stored = st.read_json(f"{rd}/scores.json")
+            scores = {n: np.asarray(v) for n, v in stored["scores"].items()}
+            success = np.asarray(stored["success"], bool)
         else:
             scores = score_results(self.rewards, results, flat_conds)
             success = np.array([res.success for res in results])
@@ -294,11 +295,7 @@ class Run:
     # -------------------------------------------------------------- all rounds
     def run(self) -> list[dict]:
         tr = self.spec.spec.training
-        conds = self.train_prompts()
-        for which in ("dpo", "sft"):
-            if which == "sft" and "sft" not in self.spec.spec.evaluation.rows:
-                continue
-            self.generator(which).snapshot_reference()
+        conds = self.train_prompts()  # (train_dpo snapshots each round's reference itself)
         summaries = []
         for r in range(1, tr.rounds + 1):
             summaries.append(self.round(r, conds))
