@@ -66,6 +66,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .checkpoint import save_checkpoint, sha256_file
+from .evaluation import m2t_score  # noqa: F401 (part of this module's API too)
 from .representation import FEATURE_DIM, LAYOUT, Normalizer, encode
 from .text import TEXT_DIM, encode_texts
 from .types import CANONICAL_FPS, Motion, MotionError
@@ -418,16 +419,6 @@ def retrieval_metrics(motion_emb: np.ndarray, text_emb: np.ndarray, captions: Se
     out["batch_size"] = size
     out["batches"] = n_batches
     return out
-
-
-def m2t_score(motion_emb: np.ndarray, text_emb: np.ndarray) -> float:
-    """Mean over pairs of ``(cos(motion_i, text_i) + 1) / 2`` (the public code's M2T score)."""
-    m = np.asarray(motion_emb, np.float64)
-    t = np.asarray(text_emb, np.float64)
-    if m.shape != t.shape:
-        raise ValueError(f"m2t: motion embeddings {m.shape} and text embeddings {t.shape} must match")
-    cos = np.sum(m * t, 1) / (np.linalg.norm(m, axis=1) * np.linalg.norm(t, axis=1)).clip(1e-12)
-    return float(np.mean((cos + 1.0) / 2.0))
 
 
 def _derangement(n: int, rng: np.random.Generator) -> np.ndarray:
