@@ -11,21 +11,19 @@ import numpy as np
 
 from .types import MotionError
 
-__all__ = ["save_npz_atomic", "read_npz_with_meta"]
+__all__ = ["atomic_write", "save_npz_atomic", "read_npz_with_meta"]
 
 
-def save_npz_atomic(path: str | Path, arrays: dict, meta: dict) -> Path:
-    """Write ``arrays`` plus ``meta`` (as JSON under the key ``"meta"``) to ``path``, compressed.
-
-    The file appears whole or not at all: it is written to a temporary file beside the
-    target and renamed; permissions follow the umask.
-    """
+def atomic_write(path: str | os.PathLike, write) -> Path:
+    """Make ``path`` appear whole or not at all: ``write(tmp)`` fills a temporary file beside it,
+    which is then renamed over ``path`` (permissions follow the umask; the temporary file keeps
+    the target's suffix, for writers that append one). Nothing is left behind on failure."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays, meta=np.array(json.dumps(meta)))
+        write(tmp)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
@@ -35,6 +33,16 @@ def save_npz_atomic(path: str | Path, arrays: dict, meta: dict) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def save_npz_atomic(path: str | Path, arrays: dict, meta: dict) -> Path:
+    """Write ``arrays`` plus ``meta`` (as JSON under the key ``"meta"``) to ``path``, compressed, atomically."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays, meta=np.array(json.dumps(meta)))
+
+    return atomic_write(path, write)
 
 
 def read_npz_with_meta(path: str | Path, what: str, fmt: str) -> tuple[dict, dict]:

@@ -11,7 +11,6 @@ resumed run skips it.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -27,16 +26,9 @@ class RunMismatch(ValueError):
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    from .npzio import atomic_write
+
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
 
 
 def _plain(v: Any) -> Any:

@@ -41,10 +41,9 @@ atomically (temporary file + rename).
 
 from __future__ import annotations
 
-import os
-import tempfile
-
 import numpy as np
+
+from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
            "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED"]
@@ -324,20 +323,6 @@ def _sole_heights_and_points(robot, model, data, qpos, pts, names):
 # ---------------------------------------------------------------------------- export
 
 
-def _atomic_write(path: str, write) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=os.path.splitext(path)[1], dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _qpos_of(motion_or_qpos) -> np.ndarray:
     if hasattr(motion_or_qpos, "extras"):
         return np.asarray(motion_or_qpos.extras["qpos"], dtype=np.float64)
@@ -349,7 +334,7 @@ def write_csv(path: str, motion_or_qpos) -> int:
     q = _qpos_of(motion_or_qpos)
     quat = q[:, 3:7]
     rows = np.concatenate([q[:, :3], quat[:, 1:4], quat[:, :1], q[:, 7:]], axis=1)
-    _atomic_write(path, lambda p: np.savetxt(p, rows, delimiter=",", fmt="%.9g"))
+    atomic_write(path, lambda p: np.savetxt(p, rows, delimiter=",", fmt="%.9g"))
     return rows.shape[1]
 
 
@@ -374,7 +359,7 @@ def write_npz(path: str, motion_or_qpos, *, fps: float = 30.0, joint_names=()) -
             np.savez(f, qpos=q, fps=np.float64(fps), joint_names=np.array(list(joint_names), dtype=str),
                      base_pos=q[:, :3], base_quat_xyzw=np.concatenate([q[:, 4:7], q[:, 3:4]], axis=1))
 
-    _atomic_write(path, save)
+    atomic_write(path, save)
 
 
 def read_npz(path: str) -> dict:

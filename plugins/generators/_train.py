@@ -142,14 +142,14 @@ def _save_resume(path: Path, opt, step: int, record: dict) -> None:
     import torch
     from safetensors.torch import save_file
 
-    from .omnicontrol import _atomic_write
+    from physmodpo_core.npzio import atomic_write
 
     tensors = {}
     for i, st in opt.state_dict()["state"].items():
         for k, v in st.items():
             tensors[f"{i}.{k}"] = (v if torch.is_tensor(v) else torch.tensor(v)).detach().clone().contiguous()
     meta = {"step": str(step), "record": json.dumps(record)}
-    _atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=meta))
+    atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=meta))
 
 
 def _load_resume(path: Path, opt) -> tuple[int, dict]:

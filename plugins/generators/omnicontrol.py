@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -45,6 +44,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from physmodpo_core import hookimpl
+from physmodpo_core.npzio import atomic_write
 
 from ._reference import FrozenReference
 
@@ -111,20 +111,6 @@ def default_checkpoint() -> Path:
 def _weights_path(path: str | os.PathLike) -> Path:
     p = Path(path)
     return p if p.suffix == ".safetensors" else p.with_name(p.name + ".safetensors")
-
-
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class OmniControl(FrozenReference):
@@ -517,8 +503,8 @@ class OmniControl(FrozenReference):
         tensors["hint.mean"] = torch.from_numpy(self.hint_mean.copy())
         tensors["hint.std"] = torch.from_numpy(self.hint_std.copy())
         text = json.dumps(cfg, indent=2, sort_keys=True)
-        _atomic_write(wpath, lambda tmp: save_file(tensors, tmp, metadata={"config": json.dumps(cfg)}))
-        _atomic_write(wpath.with_suffix(".json"), lambda tmp: Path(tmp).write_text(text + "\n"))
+        atomic_write(wpath, lambda tmp: save_file(tensors, tmp, metadata={"config": json.dumps(cfg)}))
+        atomic_write(wpath.with_suffix(".json"), lambda tmp: Path(tmp).write_text(text + "\n"))
 
     def load(self, path: str) -> None:
         """Load a checkpoint written by :meth:`save` (its architecture replaces the current one)."""
