@@ -26,7 +26,7 @@ import numpy as np
 
 from physmodpo_core import hookimpl
 
-__all__ = ["WBCParams", "MujocoWBC", "prepare_model"]
+__all__ = ["WBCParams", "MujocoWBC", "prepare_model", "reference_wrench_residual"]
 
 
 @dataclass(frozen=True)
@@ -434,6 +434,53 @@ class _Episode:
         q_pred = q0 + v0 * s + 0.5 * a * s * s
         v_next = v0 + a * (s + h)
         return q_pred + (tau + kd * v_next) / kp
+
+
+def reference_wrench_residual(embodiment, reference, params: WBCParams | None = None) -> np.ndarray:
+    """(T, 2) how far each frame of a reference is from being dynamically feasible for the body.
+
+    Per frame, the wrench the root needs for the reference's accelerations (the free-joint rows
+    of inverse dynamics, ``M[:6] qacc + h[:6]``, on the cleaned, smoothed reference the tracker
+    follows) is matched as well as it can be by friction-pyramid forces (coefficient ``mu``) at
+    the sole corners the tracker would plant (non-negative least squares). Column 0 is the
+    unmatched force and column 1 the unmatched moment, both divided by the body's weight
+    (so column 1 is in metres: how far the centre of pressure would have to leave the support).
+    A reference a body without external help can perform has both near zero on every frame;
+    no controller can track the frames where they are not without deviating from them.
+    """
+    import mujoco
+    from scipy.optimize import nnls
+
+    params = params or WBCParams()
+    model, _, _ = prepare_model(embodiment, params)
+    ep = _Episode(embodiment, model, reference, None, params)
+    data = mujoco.MjData(model)
+    M = np.zeros((model.nv, model.nv))
+    weight = ep.ctrl.mass * 9.81
+    out = np.zeros((reference.n_frames, 2))
+    for f in range(reference.n_frames):
+        q, v, a = ep.ref.at(f / reference.fps)
+        data.qpos[:], data.qvel[:] = q, v
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, M)
+        wrench = M[:6] @ a + data.qfrc_bias[:6]
+        cols = []
+        for k, b in enumerate(ep.ctrl.feet):
+            if not ep.ref_contact[f, k]:
+                continue
+            for p_, down in zip(ep.ctrl.sole_world(data, k), ep.sole_down[f, k]):
+                if down:
+                    J, _ = ep.ctrl._body_jac(data, b, p_, rot=False)
+                    cols.append((J.T @ ep.ctrl.pyramid)[:6])
+        if cols:
+            G = np.hstack(cols)
+            beta, _ = nnls(G, wrench, maxiter=50 * G.shape[1])
+            r = G @ beta - wrench
+        else:
+            r = -wrench
+        # free-joint rows: world force, then torque in the root frame (its norm is frame-free)
+        out[f] = np.linalg.norm(r[:3]) / weight, np.linalg.norm(r[3:6]) / weight
+    return out
 
 
 class _MujocoPlant:
