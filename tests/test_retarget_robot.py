@@ -157,3 +157,34 @@ def test_cli_writes_files(tmp_path):
     csvs, npzs = list(tmp_path.glob("*.csv")), list(tmp_path.glob("*.npz"))
     assert len(csvs) == 1 and len(npzs) == 1
     assert np.loadtxt(csvs[0], delimiter=",").shape[1] == 26
+
+
+def _com_and_support(robot, motion, frame):
+    model = robot.mujoco_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = motion.extras["qpos"][frame]
+    mujoco.mj_forward(model, data)
+    pts = []
+    for f in robot.feet:
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f)
+        pts.append(data.xpos[b] + robot.sole_points[f] @ data.xmat[b].reshape(3, 3).T)
+    return data.subtree_com[1][:2].copy(), np.concatenate(pts)[:, :2]
+
+
+def test_the_retargeted_robot_stands_over_its_feet(robot, retargeted):
+    """On a standing clip (wave) the robot's centre of mass is inside its feet's bounding box, as the
+    human's is; without the CoM task the H1's heavy torso put it 5 cm ahead of its toes."""
+    wave = retargeted[1]
+    for frame in (0, wave.n_frames // 2, wave.n_frames - 1):
+        com, pts = _com_and_support(robot, wave, frame)
+        lo, hi = pts.min(0), pts.max(0)
+        assert np.all(com > lo - 0.005) and np.all(com < hi + 0.005), (robot.name, frame, com, lo, hi)
+
+
+def test_human_com_is_over_the_smpl_feet(clips):
+    com = retarget_ik.human_com(clips[1])
+    feet = clips[1].positions[:, [clips[1].skeleton.index(n) for n in ("left_ankle", "right_ankle",
+                                                                         "left_foot", "right_foot")], :2]
+    assert com.shape == (clips[1].n_frames, 3)
+    assert np.all(com[:, :2] > feet.min(1) - 0.05) and np.all(com[:, :2] < feet.max(1) + 0.05)
+    assert 0.7 < float(np.median(com[:, 2])) < 1.1  # an adult's CoM height

@@ -23,8 +23,10 @@ Method (:func:`retarget_to_robot`)
    to ``S @ B`` for the robot body with rest rotation ``B``), a weak posture task
    towards the robot's standing pose, the configuration limit (joint ranges);
    :data:`ITERS` QP iterations per frame (daqp), warm-started from the previous
-   frame (the first frame gets :data:`FIRST_ITERS`). Angles are finally clipped
-   to the joint ranges.
+   frame (the first frame gets :data:`FIRST_ITERS`), and a horizontal
+   centre-of-mass task (:data:`COM_COST`): the robot's CoM at the scaled human CoM
+   (the SMPL humanoid's mass distribution), so the robot stands over its feet
+   where the human did. Angles are finally clipped to the joint ranges.
 4. **Ground.** On frames where a foot is in stance the root is shifted
    vertically so the lowest sole point is at z = 0; in between the shift is
    interpolated and never lets a sole below the floor.
@@ -46,10 +48,14 @@ import numpy as np
 from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
-           "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED"]
+           "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "human_com"]
 
 ITERS = 10
 FIRST_ITERS = 60
+#: weight of the horizontal centre-of-mass task: the robot's CoM at the scaled human CoM, so that
+#: it stands over its feet where the human did (a robot's heavy torso on human proportions otherwise
+#: leans the CoM ahead of its toes: the H1 standing pose had it 5 cm in front of its support)
+COM_COST = 5.0
 CONTACT_HEIGHT = 0.05  # m, human sole above the floor
 CONTACT_SPEED = 0.6  # m/s, human foot speed
 
@@ -134,8 +140,27 @@ def _robot_points(robot, model, data):
     return pts
 
 
+def human_com(motion) -> np.ndarray:
+    """(T, 3) whole-body centre of mass of an SMPL motion, from the SMPL humanoid's mass distribution."""
+    import mujoco
+
+    from .smpl import SMPLEmbodiment
+
+    smpl = SMPLEmbodiment()
+    model = smpl.mujoco_model()
+    data = mujoco.MjData(model)
+    qpos = smpl.motion_to_qpos(motion)
+    out = np.zeros((motion.n_frames, 3))
+    for t in range(motion.n_frames):
+        data.qpos[:] = qpos[t]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        out[t] = data.subtree_com[1]
+    return out
+
+
 def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = FIRST_ITERS,
-                      solver: str = "daqp", posture_cost: float = 0.02):
+                      solver: str = "daqp", posture_cost: float = 0.02, com_cost: float = COM_COST):
     """Retarget an SMPL :class:`~physmodpo_core.types.Motion` to ``robot`` (a :class:`._robot.RobotEmbodiment`).
 
     Returns the robot motion at 30 fps with ``extras["qpos"]`` (T, nq) and
@@ -249,6 +274,11 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
             task = mink.FrameTask(frame, "body", position_cost=0.0, orientation_cost=0.5, lm_damping=1.0)
             tasks.append(task)
             updates.append((task, None, orient[frame], None, 0.0, 0.5))
+    com_task = None
+    if com_cost > 0:
+        com_targ = scale * human_com(motion)
+        com_task = mink.ComTask(cost=np.array([com_cost, com_cost, 0.0]))
+        tasks.append(com_task)
     posture = mink.PostureTask(model, cost=posture_cost)
     rest = robot.rest_qpos()
     posture.set_target(rest)
@@ -271,6 +301,8 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
                 task.set_position_cost(pw * w)
                 if ow:
                     task.set_orientation_cost(ow * w)
+        if com_task is not None:
+            com_task.set_target(com_targ[t])
         for _ in range(first_iters if t == 0 else iters):
             vel = mink.solve_ik(cfg, tasks, 1.0, solver, damping=1e-3, limits=limits)
             cfg.integrate_inplace(vel, 1.0)

@@ -35,7 +35,15 @@ from scipy.optimize import nnls
 
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle, quat_to_matrix
 
-__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies"]
+__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CONSTRAINT_REG"]
+
+#: Regularisation of the equality constraints in the KKT solves (dynamics rows and no-slip contact
+#: rows): ``E x - e = -CONSTRAINT_REG * multipliers``. Three sole points per rigid foot give nine
+#: rows for six degrees of freedom, and the "bring a raised corner down" terms can make them
+#: incompatible (an H1 foot cannot roll: it has no ankle-roll joint). At 1e-8 such a system was
+#: solved exactly and returned joint accelerations of ~900 rad/s^2 and torques 7x the limits on a
+#: standing H1; at 1e-3 it is met in the least-squares sense (SMPL and G1 results unchanged).
+CONSTRAINT_REG = 1e-3
 
 
 @dataclass(frozen=True)
@@ -280,7 +288,7 @@ class WholeBodyController:
         K[:nv, :nv] = H
         K[:nv, nv:] = E.T
         K[nv:, :nv] = E
-        K[nv:, nv:] = -1e-8 * np.eye(n_eq)  # regularised: redundant constraints stay solvable
+        K[nv:, nv:] = -CONSTRAINT_REG * np.eye(n_eq)  # redundant or incompatible rows: least squares
         return K
 
     def _joint_qp(self, data, M, h, a_des, W, H_extra, g_extra, G_cols, eq_J, eq_b, contacts, com_ref):
@@ -380,7 +388,7 @@ class WholeBodyController:
         K[:nv, :nv] = H
         K[:nv, nv:] = E.T
         K[nv:, :nv] = E
-        K[nv:, nv:] = -1e-8 * np.eye(n_eq)  # regularised: redundant constraints stay solvable
+        K[nv:, nv:] = -CONSTRAINT_REG * np.eye(n_eq)  # redundant or incompatible rows: least squares
         try:
             sol = np.linalg.solve(K, np.r_[g, e])
             qacc = sol[:nv]
