@@ -11,7 +11,8 @@ import torch
 from physmodpo_core.control import control_error, make_conditions
 from physmodpo_core.data.dataset import load_default
 from physmodpo_core.testing.samples import real_motions
-from physmodpo_plugins.generators._train import PretrainSettings, _batch, fit_statistics, loss_on_batch, prepare_clips
+from physmodpo_plugins.generators._train import (PretrainSettings, _batch, fit_statistics, geometric_losses,
+                                                  loss_on_batch, prepare_clips)
 from physmodpo_plugins.generators.omnicontrol import OmniControl, OmniControlParams, default_checkpoint
 
 TINY = dict(checkpoint="none", width=32, layers=1, heads=2, ff=64, control_width=16, control_ff=32, sample_steps=4)
@@ -55,6 +56,52 @@ def test_a_few_training_steps_lower_the_loss(tmp_path):
     cfg = json.loads((tmp_path / "m.json").read_text())
     assert cfg["training"]["steps"] == 60 and cfg["model"]["width"] == 32
     assert not (tmp_path / "m.safetensors.resume").exists()
+
+
+def _geo_batch(gen):
+    motions = load_default("train")[:6]
+    data = prepare_clips(motions)
+    gen.set_statistics(*fit_statistics(data))
+    w = np.full(len(data), 1.0 / len(data))
+    return _batch(gen, data, w, np.random.default_rng(5), PretrainSettings(batch_size=4, min_frames=30, max_frames=30))
+
+
+def test_geometric_losses_vanish_on_the_data_and_see_a_sliding_foot():
+    gen = tiny()
+    x0, valid, *_, positions = _geo_batch(gen)
+    geo = geometric_losses(gen, x0, x0, valid, positions)
+    assert float(geo["fk"]) < 1e-6 and float(geo["vel"]) < 1e-3
+    planted_speed = float(geo["foot"])  # the data's own planted feet hardly move
+    assert planted_speed < 0.1
+    # slide the whole body sideways at 1 m/s: every planted foot now moves
+    from physmodpo_core.representation import LAYOUT
+
+    mean, std, _, _ = gen._stats_t()
+    raw = x0 * std + mean
+    raw[..., LAYOUT["root_pos"].start] += torch.arange(x0.shape[1]).float() / gen.fps
+    slid = geometric_losses(gen, (raw - mean) / std, x0, valid, positions)
+    assert float(slid["foot"]) > planted_speed + 0.8
+
+
+def test_geometric_loss_weights_add_their_terms():
+    gen = tiny()
+    batch = _geo_batch(gen)
+    g = torch.Generator().manual_seed(0)
+    t = torch.randint(0, 1000, (4,), generator=g)
+    noise = torch.randn(batch[0].shape, generator=g)
+    parts: dict = {}
+    with torch.no_grad():
+        plain = float(loss_on_batch(gen, batch, t, noise, parts))
+        assert set(parts) == {"x0"}
+        weighted = tiny(w_fk=1.0, w_vel=0.01, w_foot=0.02)
+        weighted.set_statistics(gen.normalizer, gen.hint_mean, gen.hint_std)
+        weighted.model.load_state_dict(gen.model.state_dict())
+        parts = {}
+        total = float(loss_on_batch(weighted, batch, t, noise, parts))
+    assert set(parts) == {"x0", "fk", "vel", "foot"}
+    assert total == pytest.approx(plain + parts["fk"] + 0.01 * parts["vel"] + 0.02 * parts["foot"], rel=1e-4)
+    with pytest.raises(ValueError, match="w_fk"):
+        OmniControlParams(w_fk=-1.0)
 
 
 def test_spatial_guidance_lowers_the_control_error(shipped, clips):

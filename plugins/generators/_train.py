@@ -116,18 +116,63 @@ def _batch(gen, clips, weights, rng, s: PretrainSettings):
     x0, valid, targets, mask = map(torch.from_numpy, (x0, valid, targets, mask))
     hint = gen.hint_from(targets, mask)
     has_control = (mask.sum((1, 2)) > 0).float()
-    return x0, valid, torch.from_numpy(text), torch.from_numpy(keep), hint, has_control
+    return x0, valid, torch.from_numpy(text), torch.from_numpy(keep), hint, has_control, targets
 
 
-def loss_on_batch(gen, batch, t, noise):
-    """Mean over the batch of the per-sample x0 error on valid frames and features."""
-    x0, valid, text, keep, hint, has_control = batch
+def geometric_losses(gen, pred, x0, valid, positions) -> dict:
+    """MDM's geometric losses on the FK of the predicted x0 (each a mean over valid frames).
+
+    ``fk``: squared joint-position error (m^2) against the data's positions; ``vel``: squared
+    error of the joint velocities ((m/s)^2); ``foot``: squared speed of the contact joints
+    (ankles and feet) on the frames where the data has them planted ((m/s)^2) -- the term that
+    stops a model from sliding its feet, which the x0 error on rotations hardly sees.
+    """
+    import torch
+
+    from physmodpo_core.representation import CONTACT_JOINTS, LAYOUT, positions_t
+
+    mean, std, _, _ = gen._stats_t()
+    raw = pred * std + mean
+    pos = positions_t(raw, gen.skeleton)  # (B, T, 24, 3)
+    v = valid.float()
+    n = v.sum().clamp_min(1.0)
+    fk = (((pos - positions) ** 2).sum(-1).mean(-1) * v).sum() / n
+    both = (v[:, 1:] * v[:, :-1])
+    fps = gen.fps
+    vel_p = (pos[:, 1:] - pos[:, :-1]) * fps
+    vel_d = (positions[:, 1:] - positions[:, :-1]) * fps
+    nv = both.sum().clamp_min(1.0)
+    vel = (((vel_p - vel_d) ** 2).sum(-1).mean(-1) * both).sum() / nv
+    cj = [gen.skeleton.index(j) for j in CONTACT_JOINTS]
+    contact = (x0 * std + mean)[..., LAYOUT["contacts"]][:, :-1] > 0.5  # (B, T-1, 4) the data's flags
+    w = contact.float() * both[..., None]
+    foot = ((vel_p[:, :, cj] ** 2).sum(-1) * w).sum() / w.sum().clamp_min(1.0)
+    return {"fk": fk, "vel": vel, "foot": foot}
+
+
+def loss_on_batch(gen, batch, t, noise, parts: dict | None = None):
+    """Mean over the batch of the per-sample x0 error on valid frames and features, plus the
+    geometric losses the generator's ``w_fk``, ``w_vel`` and ``w_foot`` weigh (0 = off).
+    ``parts``, when given, receives each term's value."""
+    x0, valid, text, keep, hint, has_control, positions = batch
     x_t = gen.schedule.q_sample(x0, t, noise)
     if not bool(has_control.any()):
         hint = has_control = None
     pred = gen.denoise(gen.model, x_t, t, text, keep, valid, hint, has_control)
     v = valid.float()[..., None]
-    return (((pred - x0) ** 2 * v).sum((1, 2)) / (v.sum((1, 2)) * x0.shape[-1])).mean()
+    loss = (((pred - x0) ** 2 * v).sum((1, 2)) / (v.sum((1, 2)) * x0.shape[-1])).mean()
+    if parts is not None:
+        parts["x0"] = float(loss.detach())
+    p = gen.params
+    weights = {"fk": p.w_fk, "vel": p.w_vel, "foot": p.w_foot}
+    if any(w > 0 for w in weights.values()):
+        geo = geometric_losses(gen, pred, x0, valid, positions)
+        for k, w in weights.items():
+            if parts is not None:
+                parts[k] = float(geo[k].detach())
+            if w > 0:
+                loss = loss + w * geo[k]
+    return loss
 
 
 def resume_path(out: str | os.PathLike) -> Path:
@@ -220,7 +265,10 @@ def pretrain(gen, motions, settings: PretrainSettings, out: str, *, resume: bool
                "window_frames": [s.min_frames, s.max_frames], "clips": len(clips),
                "frames": int(lengths.sum()), "text_drop": gen.params.text_drop,
                "p_no_control": gen.params.p_no_control, "threads": torch.get_num_threads(),
-               "seed": s.seed, "complete": bool(final and step >= s.steps)}
+               "seed": s.seed, "complete": bool(final and step >= s.steps),
+               "w_fk": gen.params.w_fk, "w_vel": gen.params.w_vel, "w_foot": gen.params.w_foot}
+        if "init" in record:
+            rec["init"] = record["init"]
         gen.training_info = rec
         was = gen.model.training
         gen.save(out)
@@ -231,6 +279,9 @@ def pretrain(gen, motions, settings: PretrainSettings, out: str, *, resume: bool
             rpath.unlink()
         return rec
 
+    if not resume and gen.training_info:
+        # fine-tuning a trained checkpoint: its own training record is kept, so the total cost stays on file
+        record = {"init": dict(gen.training_info)}
     rec = record
     try:
         while step < s.steps:
@@ -241,7 +292,8 @@ def pretrain(gen, motions, settings: PretrainSettings, out: str, *, resume: bool
             noise = torch.randn(batch[0].shape, generator=g)
             for group in opt.param_groups:
                 group["lr"] = lr_at(step)
-            loss = loss_on_batch(gen, batch, t, noise)
+            parts: dict = {}
+            loss = loss_on_batch(gen, batch, t, noise, parts)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(gen.model.parameters(), s.grad_clip)
@@ -252,7 +304,8 @@ def pretrain(gen, motions, settings: PretrainSettings, out: str, *, resume: bool
             bar.update(1)
             bar.set_postfix(loss=f"{ema:.4f}")
             if log is not None and step % 50 == 0:
-                log(f"step {step} loss {ema:.4f} elapsed {time.perf_counter() - t_start:.0f}s")
+                terms = " ".join(f"{k} {v:.4f}" for k, v in parts.items())
+                log(f"step {step} loss {ema:.4f} ({terms}) elapsed {time.perf_counter() - t_start:.0f}s")
             if step % s.checkpoint_every == 0 and step < s.steps:
                 rec = save(False)
             if s.max_seconds and time.perf_counter() - t_loop > s.max_seconds:

@@ -74,15 +74,18 @@ class OmniControlParams:
     diffusion_steps: int = 1000
     text_drop: float = 0.1  #: training: share of samples whose text is dropped (classifier-free guidance)
     p_no_control: float = 0.25  #: training: share of samples with no spatial control
+    w_fk: float = 0.0  #: training: weight of the FK joint-position loss (MDM's geometric losses; m^2)
+    w_vel: float = 0.0  #: training: weight of the FK joint-velocity loss ((m/s)^2)
+    w_foot: float = 0.0  #: training: weight of the foot-contact loss (speed of feet the data has planted, (m/s)^2)
     guidance_scale: float = 2.5  #: classifier-free guidance scale (1 = conditional model only)
     sample_steps: int = 50  #: DDIM steps (eta 0)
     control_scale: float = 1.0  #: spatial guidance scale (0 = off); metres per iteration at sigma_t^2 = 1
     guidance_iters: int = 1  #: spatial-guidance iterations per DDIM step
     guidance_iters_final: int = 10  #: ... in the last guidance_final_steps steps
     guidance_final_steps: int = 5
-    guidance_smooth: float = 2.0  #: Gaussian spread (frames) of the guidance gradient over time (0 = none)
+    guidance_smooth: float = 5.0  #: Gaussian spread (frames) of the guidance gradient over time (0 = none)
     x0_smooth: float = 1.25  #: temporal Gaussian (frames) on the x0 estimate, part of the model (0 = off; checkpoint none only)
-    guidance_min_var: float = 0.03  #: floor of sigma_t^2 in the guidance step (keeps the last steps effective)
+    guidance_min_var: float = 0.1  #: floor of sigma_t^2 in the guidance step (keeps the last steps effective)
     seed: int = 0  #: initialisation seed of an untrained model
 
     def __post_init__(self):
@@ -97,6 +100,8 @@ class OmniControlParams:
         if min(self.control_scale, self.guidance_scale, self.guidance_smooth, self.guidance_min_var,
                self.x0_smooth) < 0:
             raise ValueError("control_scale, guidance_scale, guidance_smooth, guidance_min_var and x0_smooth must be >= 0")
+        if min(self.w_fk, self.w_vel, self.w_foot) < 0:
+            raise ValueError("w_fk, w_vel and w_foot must be >= 0")
         if not (0 <= self.text_drop < 1 and 0 <= self.p_no_control <= 1 and 0 <= self.dropout < 1):
             raise ValueError("text_drop, p_no_control and dropout must be probabilities")
 
