@@ -50,7 +50,7 @@ from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 
-__all__ = ["dpo_loss", "DPOTrainer", "train_dpo", "implicit_accuracy", "lr_at"]
+__all__ = ["dpo_loss", "DPOTrainer", "train_dpo", "implicit_accuracy", "lr_at", "n_steps"]
 
 ReferencePolicy = Literal["refresh", "keep"]
 
@@ -91,6 +91,21 @@ def dpo_loss(err_w, err_l, ref_w, ref_l, beta: float) -> tuple[Any, dict[str, fl
             "ref_l": float(rl.double().mean()),
         }
     return loss, stats
+
+
+def n_steps(settings, n_pairs: int) -> int:
+    """Optimiser steps of a round: ``settings.steps``, capped at ``max_epochs`` passes over ``n_pairs``.
+
+    With tens of pairs instead of the paper's thousands, a fixed 300 steps of 16 is hundreds of
+    passes over each pair, and the DPO term then drives the losers' error up until sampling
+    collapses (measured on both protocols); the cap keeps the passes, not the steps, fixed.
+    """
+    import math
+
+    cap = float(getattr(settings, "max_epochs", 0.0) or 0.0)
+    if cap <= 0 or n_pairs <= 0:
+        return int(settings.steps)
+    return int(min(settings.steps, max(1, math.ceil(cap * n_pairs / settings.batch_size))))
 
 
 def lr_at(step: int, lr: float, warmup_steps: int) -> float:
@@ -151,7 +166,8 @@ class DPOTrainer:
 
     def train(self, pairs: Sequence, *, seed: int, progress: bool = True,
               log: Callable[[dict], None] | None = None, desc: str | None = None) -> list[dict]:
-        """One round of ``settings.steps`` optimiser steps on ``pairs``; returns the per-step history.
+        """One round of ``settings.steps`` optimiser steps on ``pairs`` (at most ``settings.max_epochs``
+        passes over them, when that is set); returns the per-step history.
 
         Each history entry: ``step, loss, dpo, sft, acc, margin, z, err_w, err_l, lr, grad_norm``.
         """
@@ -189,7 +205,7 @@ class DPOTrainer:
         rng_ctx.__enter__()
         try:
             torch.manual_seed(_step_seed(seed, 0, 3))
-            bar = tqdm(range(s.steps), desc=desc or f"dpo round {self.rounds + 1}", disable=not progress, leave=False)
+            bar = tqdm(range(n_steps(s, len(pairs))), desc=desc or f"dpo round {self.rounds + 1}", disable=not progress, leave=False)
             for step in bar:
                 lr = lr_at(step, s.lr, s.warmup_steps)
                 for group in opt.param_groups:

@@ -79,6 +79,7 @@ class TrainingSettings:
     weight_decay: float = 0.0
     batch_size: int = 16
     steps: int = 200  #: optimiser steps per round
+    max_epochs: float = 0.0  #: at most this many passes over a round's pairs (fewer steps when pairs are few; 0 = no cap)
     warmup_steps: int = 20
     grad_clip: float = 1.0
     train_params: str = "all"  #: parameter group handed to Generator.trainable_parameters
@@ -87,6 +88,8 @@ class TrainingSettings:
     def __post_init__(self):
         if self.rounds < 0 or self.k < 2 or self.batch_size < 1 or self.steps < 0 or self.warmup_steps < 0:
             raise ValueError("rounds >= 0, k >= 2, batch_size >= 1, steps >= 0, warmup_steps >= 0 are required")
+        if self.max_epochs < 0:
+            raise ValueError(f"max_epochs must be >= 0, got {self.max_epochs}")
         if self.beta <= 0 or self.lambda_sft < 0 or self.lr <= 0 or self.grad_clip <= 0:
             raise ValueError("beta > 0, lambda_sft >= 0, lr > 0 and grad_clip > 0 are required")
 

@@ -100,12 +100,28 @@ class RunStore:
         self.write_json(key, spec_dict)
 
 
+def _settings_defaults() -> dict:
+    import dataclasses
+
+    from .spec import _SETTINGS
+
+    return {name: {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
+            for name, cls in _SETTINGS.items()}
+
+
 def _comparable(d: dict) -> dict:
-    """The parts of a resolved spec that change results (not descriptions or plugin versions)."""
+    """The parts of a resolved spec that change results (not descriptions or plugin versions).
+
+    A settings section is completed with the current defaults first, so a run recorded before a
+    setting existed still matches a spec that leaves it at its default (the default keeps the old
+    behaviour)."""
     out = {}
+    defaults = _settings_defaults()
     for k, v in d.items():
         if k in ("description",):
             continue
+        if k in defaults and isinstance(v, dict):
+            v = {**_plain(defaults[k]), **v}
         if isinstance(v, dict) and "params" in v:
             v = {"name": v.get("name"), "params": v.get("params")}
         elif isinstance(v, list):

@@ -238,3 +238,24 @@ def test_no_pairs_and_zero_steps(gen, pairs):
         train_dpo(g, pairs, _settings(train_params="wings"), seed=0, progress=False)
     with pytest.raises(ValueError, match="nothing to train"):
         train_dpo(g, pairs, _settings(dpo_weight=0.0, lambda_sft=0.0), seed=0, progress=False)
+
+
+def test_max_epochs_caps_the_steps_of_a_round():
+    from physmodpo_core.dpo import n_steps
+    from physmodpo_core.spec import TrainingSettings
+
+    s = TrainingSettings(steps=300, batch_size=16, max_epochs=20.0)
+    assert n_steps(s, 13) == 17  # ceil(20 * 13 / 16)
+    assert n_steps(s, 1000) == 300  # many pairs: the step count rules
+    assert n_steps(TrainingSettings(steps=300, batch_size=16), 13) == 300  # no cap by default
+    assert n_steps(TrainingSettings(steps=300, batch_size=16, max_epochs=0.01), 3) == 1
+    import pytest
+
+    with pytest.raises(ValueError, match="max_epochs"):
+        TrainingSettings(max_epochs=-1.0)
+
+
+def test_a_round_runs_the_capped_number_of_steps(gen, pairs):
+    g = _reset(gen)
+    hist = train_dpo(g, pairs, _settings(steps=30, batch_size=3, max_epochs=4.0), seed=0, progress=False)
+    assert len(hist) == 4  # ceil(4 epochs * 3 pairs / batch 3), not 30

@@ -13,7 +13,7 @@ rewards:
   - {name: control}
 selector: {name: dominance}
 data: {train_split: train, n_prompts: 48, max_frames: 120, control_density: 0.25}
-training: {rounds: 1, k: 8, beta: 20.0, lambda_sft: 2.0, batch_size: 16, steps: 200, warmup_steps: 20, sample_steps: 20}
+training: {rounds: 1, k: 8, beta: 20.0, lambda_sft: 2.0, batch_size: 16, steps: 200, max_epochs: 25, warmup_steps: 20, sample_steps: 20}
 evaluation: {split: test, n_prompts: 0, batch_size: 32, rows: [base, physmodpo], videos: 0}
 ablation:
   training.rounds: [1, 2, 3]
