@@ -6,7 +6,9 @@ proportion to their length, each window translated so that its first pelvis posi
 above the origin (clips start there; spatial targets stay in world coordinates), a random
 caption per clip (text dropped for ``text_drop`` of the samples), a cross-training mask per
 sample (:func:`physmodpo_core.control.sample_training_mask`) and the x0 loss of
-:meth:`OmniControl.denoising_error` on the noised window. AdamW, linear warm-up and cosine
+:meth:`OmniControl.denoising_error` on the noised window, plus, weighted by the generator's
+``w_fk``/``w_vel``/``w_foot`` params, MDM's geometric losses on the FK of the predicted x0
+(:func:`geometric_losses`). AdamW, linear warm-up and cosine
 decay, gradient clipping; the model, and the optimiser state for ``--resume``, are saved
 atomically every ``checkpoint_every`` steps.
 """
@@ -127,8 +129,6 @@ def geometric_losses(gen, pred, x0, valid, positions) -> dict:
     (ankles and feet) on the frames where the data has them planted ((m/s)^2) -- the term that
     stops a model from sliding its feet, which the x0 error on rotations hardly sees.
     """
-    import torch
-
     from physmodpo_core.representation import CONTACT_JOINTS, LAYOUT, positions_t
 
     mean, std, _, _ = gen._stats_t()
