@@ -383,12 +383,7 @@ class WholeBodyController:
         e = np.r_[gen_f[:6] - h[:6], *eq_b] if eq_b else gen_f[:6] - h[:6]
         H = np.diag(W) + H_extra
         g = W * a_des + g_extra
-        n_eq = E.shape[0]
-        K = np.zeros((nv + n_eq, nv + n_eq))
-        K[:nv, :nv] = H
-        K[:nv, nv:] = E.T
-        K[nv:, :nv] = E
-        K[nv:, nv:] = -CONSTRAINT_REG * np.eye(n_eq)  # redundant or incompatible rows: least squares
+        K = self._kkt(H, E)
         try:
             sol = np.linalg.solve(K, np.r_[g, e])
             qacc = sol[:nv]
