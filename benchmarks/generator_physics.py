@@ -23,14 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-
-def _value(s: str):
-    for cast in (int, float):
-        try:
-            return cast(s)
-        except ValueError:
-            pass
-    return {"true": True, "false": False}.get(s.lower(), s)
+from quick_eval import parse_sets  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 
 def main(argv=None) -> int:
@@ -43,12 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
-    params = {}
-    for kv in args.set:
-        if "=" not in kv:
-            raise SystemExit(f"--set expects key=value, got {kv!r}")
-        k, v = kv.split("=", 1)
-        params[k] = _value(v)
+    params = parse_sets(args.set)
     if args.conditions < 1 or args.k < 1 or args.seconds <= 0:
         raise SystemExit("--conditions and --k must be >= 1 and --seconds > 0")
 

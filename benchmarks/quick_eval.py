@@ -34,6 +34,17 @@ def _parse_value(s: str):
     return s
 
 
+def parse_sets(items) -> dict:
+    """``--set key=value`` arguments as a params dict (numbers and booleans parsed)."""
+    out = {}
+    for kv in items:
+        if "=" not in kv:
+            raise SystemExit(f"--set expects key=value, got {kv!r}")
+        k, v = kv.split("=", 1)
+        out[k] = _parse_value(v)
+    return out
+
+
 _STATE: dict = {}
 
 
@@ -76,12 +87,7 @@ def main(argv=None) -> int:
 
     from physmodpo_core.data.dataset import load_default
 
-    overrides = {}
-    for kv in args.set:
-        if "=" not in kv:
-            raise SystemExit(f"--set expects key=value, got {kv!r}")
-        k, v = kv.split("=", 1)
-        overrides[k] = _parse_value(v)
+    overrides = parse_sets(args.set)
     _STATE["split"] = args.split
     clips = load_default(args.split)
     only = [s for s in args.only.split(",") if s]

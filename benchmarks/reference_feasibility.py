@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-ACROBATIC = ("backflip", "cartwheel", "roll", "getup", "get-up", "crawl", "spinkick", "spin")
+from quick_eval import ACROBATIC  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 
 def _work(job):
