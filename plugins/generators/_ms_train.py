@@ -31,27 +31,25 @@ from pathlib import Path
 
 import numpy as np
 
+from ._train import PretrainSettings
+
 __all__ = ["MSTrainSettings", "pretrain", "prepare"]
 
 
 @dataclass(frozen=True)
-class MSTrainSettings:
+class MSTrainSettings(PretrainSettings):
+    """:class:`._train.PretrainSettings` with motionstreamer's defaults (``min_frames`` is unused:
+    crops are drawn from whole clips up to ``max_frames``)."""
+
     steps: int = 2400
-    batch_size: int = 16
     lr: float = 5e-4
-    weight_decay: float = 0.01
-    warmup_steps: int = 100
-    grad_clip: float = 1.0
+    min_frames: int = 8
     max_frames: int = 256
-    checkpoint_every: int = 200
-    max_seconds: float = 0.0  #: stop (and save) after this long; 0 = no limit
-    seed: int = 0
 
     def __post_init__(self):
-        if self.steps < 1 or self.batch_size < 1 or self.lr <= 0 or self.warmup_steps < 0:
-            raise ValueError("steps >= 1, batch_size >= 1, lr > 0 and warmup_steps >= 0 are required")
-        if self.max_frames < 8 or self.checkpoint_every < 1 or self.max_seconds < 0 or self.grad_clip <= 0:
-            raise ValueError("max_frames >= 8, checkpoint_every >= 1, max_seconds >= 0 and grad_clip > 0 are required")
+        if self.max_frames < 8:
+            raise ValueError(f"max_frames >= 8 is required, got {self.max_frames}")
+        super().__post_init__()
 
 
 def prepare(gen, motions, max_frames: int) -> list[dict]:
