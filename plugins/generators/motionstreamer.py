@@ -325,19 +325,6 @@ class MotionStreamer(FrozenReference):
             x = sa[i + 1] * x0 + s1a[i + 1] * eps
         return x
 
-    def _start(self, model, text, scale: float):
-        """Prefix pass: (h of the text token (B', W), cache); B' = 2B with guidance."""
-        torch = self._torch
-        from ._ar import sinusoid
-
-        b = text.shape[0]
-        cfg = scale != 1.0
-        keep = torch.cat([torch.ones(b), torch.zeros(b)]) if cfg else torch.ones(b)
-        txt = torch.cat([text, text]) if cfg else text
-        tok = model.transformer.text_token(txt, keep)[:, None] + sinusoid(torch.zeros(1), model.transformer.width)
-        h, cache = model.transformer.step(tok, None)
-        return h[:, -1], cache
-
     def _feed(self, model, z_new, pos: int, cache, cfg: bool):
         """Feed latents z_new (B, 16) at sequence position pos + 1; returns (h (B', W), cache)."""
         torch = self._torch
@@ -347,8 +334,9 @@ class MotionStreamer(FrozenReference):
         h, cache = model.transformer.step(emb, cache)
         return h[:, -1], cache
 
-    def _prefill(self, model, text, z_hist, scale: float):
-        """Prefix + history pass (after a text switch): (h (B', W), cache)."""
+    def _prefill(self, model, text, scale: float, z_hist=None):
+        """Prefix pass, plus the history ``z_hist`` (B, L, 16) after a text switch: (h of the last
+        token (B', W), cache); B' = 2B with guidance."""
         torch = self._torch
         from ._ar import sinusoid
 
@@ -358,7 +346,7 @@ class MotionStreamer(FrozenReference):
         txt = torch.cat([text, text]) if cfg else text
         tok = model.transformer.text_token(txt, keep)[:, None] + sinusoid(torch.zeros(1), model.transformer.width)
         x = tok
-        if z_hist.shape[1]:
+        if z_hist is not None and z_hist.shape[1]:
             emb = model.transformer.embed(z_hist, 0)
             x = torch.cat([tok, torch.cat([emb, emb]) if cfg else emb], dim=1)
         h, cache = model.transformer.step(x, None)
@@ -381,7 +369,7 @@ class MotionStreamer(FrozenReference):
         try:
             with torch.inference_mode():
                 text = self._text(texts)
-                h, cache = self._start(model, text, scale)
+                h, cache = self._prefill(model, text, scale)
                 for i in range(n_latents):
                     zi = self._denoise(model, h, init_noise[:, i], scale, steps)
                     out.append(zi)
@@ -470,14 +458,14 @@ class MotionStreamer(FrozenReference):
         try:
             current = text
             with torch.inference_mode():
-                h, cache = self._start(model, self._text([current]), scale)
+                h, cache = self._prefill(model, self._text([current]), scale)
                 z_hist = torch.zeros(1, 0, 16)
                 prev_xy = np.zeros((1, 2), np.float32)
                 since = 0
                 for i in range(limit):
                     if switch_lat is not None and i == switch_lat and new_text != current:
                         current = new_text
-                        h, cache = self._prefill(model, self._text([current]), z_hist, scale)
+                        h, cache = self._prefill(model, self._text([current]), scale, z_hist)
                         since = 0
                     x = torch.randn(1, 16, generator=gen)
                     zi = self._denoise(model, h, x, scale, steps)
