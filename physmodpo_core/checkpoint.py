@@ -71,7 +71,8 @@ def read_checkpoint(path: str | os.PathLike, fmt: str, what: str, hint: str) -> 
         raise ValueError(f"{cfg_path}: corrupt {what} config ({str(e).splitlines()[0]})") from None
     if not isinstance(config, dict) or config.get("format") != fmt:
         found = config.get("format") if isinstance(config, dict) else None
-        raise ValueError(f"{cfg_path}: not a {what} config (format {found!r}, expected {fmt!r})")
+        article = "an" if what[:1].lower() in "aeiou" else "a"
+        raise ValueError(f"{cfg_path}: not {article} {what} config (format {found!r}, expected {fmt!r})")
     if config.get("sha256") and config["sha256"] != sha256_file(p):
         raise ValueError(f"{p}: corrupt {what} checkpoint (its SHA-256 does not match the config)")
     try:

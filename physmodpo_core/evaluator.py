@@ -56,7 +56,6 @@ in the latent (unit vectors, so MM-Dist lies in [0, 2]), and MM-Dist;
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -65,7 +64,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .checkpoint import save_checkpoint, sha256_file
+from .checkpoint import read_checkpoint, save_checkpoint, sha256_file
 from .evaluation import m2t_score  # noqa: F401 (part of this module's API too)
 from .representation import FEATURE_DIM, LAYOUT, Normalizer, encode
 from .text import TEXT_DIM, encode_texts
@@ -299,26 +298,11 @@ def load_evaluator(role: str = "reward", path: str | os.PathLike | None = None) 
     key = (role, str(p.resolve()), st.st_mtime_ns, st.st_size, cfg_path.stat().st_mtime_ns)
     if key in _CACHE:
         return _CACHE[key]
-    try:
-        config = json.loads(cfg_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{cfg_path}: corrupt evaluator config ({str(e).splitlines()[0]})") from None
-    if not isinstance(config, dict) or config.get("format") != FORMAT:
-        found = config.get("format") if isinstance(config, dict) else None
-        raise ValueError(f"{cfg_path}: not an evaluator config (format {found!r}, expected {FORMAT!r})")
+    tensors, config = read_checkpoint(p, FORMAT, "evaluator", hint)
     if config.get("role") != role:
         raise ValueError(f"{p}: this checkpoint is the {config.get('role')!r} evaluator, not {role!r} "
                          "(the reward and the judge must stay different models)")
-    sha = sha256_file(p)
-    if config.get("sha256") and config["sha256"] != sha:
-        raise ValueError(f"{p}: corrupt evaluator checkpoint (its SHA-256 does not match the config)")
-    try:
-        from safetensors.torch import load_file
-
-        tensors = load_file(str(p))
-    except Exception as e:  # safetensors raises several types for damaged files
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ValueError(f"{p}: corrupt evaluator checkpoint ({msg})") from None
+    sha = config.get("sha256") or sha256_file(p)  # read_checkpoint has checked a recorded one against the file
     try:
         motion_net, text_net = _build(config)
         norm = Normalizer(tensors.pop("normalizer.mean").numpy(), tensors.pop("normalizer.std").numpy())
