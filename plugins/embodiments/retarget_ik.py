@@ -43,6 +43,8 @@ atomically (temporary file + rename).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from physmodpo_core.npzio import atomic_write
@@ -140,14 +142,20 @@ def _robot_points(robot, model, data):
     return pts
 
 
+@lru_cache(maxsize=1)
+def _smpl_body():
+    """The default SMPL humanoid and its compiled MuJoCo model (built once per process)."""
+    from .smpl import SMPLEmbodiment
+
+    smpl = SMPLEmbodiment()
+    return smpl, smpl.mujoco_model()
+
+
 def human_com(motion) -> np.ndarray:
     """(T, 3) whole-body centre of mass of an SMPL motion, from the SMPL humanoid's mass distribution."""
     import mujoco
 
-    from .smpl import SMPLEmbodiment
-
-    smpl = SMPLEmbodiment()
-    model = smpl.mujoco_model()
+    smpl, model = _smpl_body()
     data = mujoco.MjData(model)
     qpos = smpl.motion_to_qpos(motion)
     out = np.zeros((motion.n_frames, 3))
