@@ -3,6 +3,7 @@
     python benchmarks/quick_eval.py                                   # mujoco-wbc, SMPL, test split
     python benchmarks/quick_eval.py --set control_hz=120 --jobs 2     # params overrides, two processes
     python benchmarks/quick_eval.py --only walk,run --seconds 4       # some contents, first 4 s of each clip
+    python benchmarks/quick_eval.py --set lookahead_samples=8 --set lookahead_tolerance=0.05   # with lookahead
 
 Acrobatic clips are left out (see ``track_real.ACROBATIC``). Prints one row per content,
 the totals, the failure reasons and the speed (tracked seconds per wall second per process).
@@ -49,7 +50,7 @@ _STATE: dict = {}
 
 
 def _work(job):
-    i, tracker_name, emb_name, overrides, seconds = job
+    i, tracker_name, emb_name, overrides, seconds, seed = job
     from physmodpo_core import get_registry
     from physmodpo_core.data.dataset import load_default
 
@@ -66,7 +67,7 @@ def _work(job):
     emb = _STATE["emb"]
     ref = emb.retarget(m) if emb_name != "smpl" else m
     t0 = time.perf_counter()
-    r = _STATE["tracker"].track(ref, emb)
+    r = _STATE["tracker"].track(ref, emb, seed=seed)
     wall = time.perf_counter() - t0
     err = r.diagnostics["body_pos_error"]
     return (i, str(m.meta.get("content", "?")), bool(r.success), float(np.mean(err)), float(np.max(err)),
@@ -82,6 +83,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated content labels (substring match)")
     ap.add_argument("--seconds", type=float, default=0.0, help="track only the first seconds of each clip")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0, help="tracker seed (the lookahead's sampling)")
     ap.add_argument("--verbose", action="store_true", help="one line per clip")
     args = ap.parse_args(argv)
 
@@ -94,7 +96,7 @@ def main(argv=None) -> int:
     idx = [i for i, m in enumerate(clips)
            if not any(a in str(m.meta.get("content", "")) for a in ACROBATIC)
            and (not only or any(s in str(m.meta.get("content", "")) for s in only))]
-    jobs = [(i, args.tracker, args.embodiment, overrides, args.seconds) for i in idx]
+    jobs = [(i, args.tracker, args.embodiment, overrides, args.seconds, args.seed) for i in idx]
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing as mp

@@ -6,8 +6,13 @@ actuators' force range); contacts and friction come from MuJoCo. The controller 
 initialisation from the first frame; the control and physics rates are params.
 
 Status (work in progress, issue 3): static and slow clips (bow, wave, raise hands, bye)
-track to about 1 cm, but walking and running still fail within 1-3 s (the body lags, the
-torso pitches and it falls); see ``benchmarks/quick_eval.py`` for the per-content table.
+track to about 1 cm. Reactively (the default), walking and running fail within 1-3 s: the
+body drifts from the reference (sideways over its stance foot, or behind it) and no single
+control step can bring it back. With ``lookahead_samples`` > 0 the tracker plans: every
+``lookahead_every`` seconds it rolls candidate target shifts forward in a copy of the
+simulation and keeps the one that stays closest to the reference (:class:`_Lookahead`);
+that holds most walking clips, at a cost of tens of rollouts per second of motion. See
+``benchmarks/quick_eval.py`` for the per-content table.
 The contacts are the sole corners the reference has down on feet that touch the floor
 (so a foot landing on an edge is turned flat rather than leaving a one-point support), and
 contact forces and accelerations are chosen together in one QP.
@@ -64,6 +69,11 @@ class WBCParams:
     cop_margin: float = 0.01  #: centre of pressure kept this far inside the support polygon, m
     step_gain: float = 0.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error
     max_step_offset: float = 0.25  #: bound on that shift, m
+    lookahead_samples: int = 0  #: predictive sampling: candidate plans tried per replanning (0 = off, reactive only)
+    lookahead_horizon: float = 0.8  #: ... each rolled out this many seconds in a copy of the simulation
+    lookahead_every: float = 0.05  #: ... replanning period, s
+    lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
+    lookahead_tolerance: float = 0.05  #: ... keep the previous plan unsampled while its rollout costs less, m
     masked: bool = False  #: follow only the condition's controlled targets
     posture_weight: float = 0.1  #: masked mode: weight of the reference posture relative to w_joint
 
@@ -72,6 +82,8 @@ class WBCParams:
             raise ValueError("physics_hz must be a positive multiple of control_hz")
         if self.max_error <= 0 or self.mu <= 0:
             raise ValueError("max_error and mu must be positive")
+        if self.lookahead_samples < 0 or self.lookahead_horizon <= 0 or self.lookahead_every <= 0:
+            raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
 
 
 def prepare_model(embodiment, params: WBCParams):
@@ -370,10 +382,14 @@ class _Episode:
             off[:2] *= self.p.max_step_offset / norm
         return off
 
-    def cart_tasks(self, data, t: float, contacts):
+    def cart_tasks(self, data, t: float, contacts, shift=None):
+        """Cartesian tasks: swing feet (shifted by capture-point stepping and a plan's ``shift``) and,
+        in masked mode, the controlled targets."""
         tasks = []
         supporting = {c[0] for c in contacts}
         off = self.step_offset(data, t) if len(supporting) < len(self.ctrl.feet) else np.zeros(3)
+        if shift is not None:
+            off = off + shift
         for k, b in enumerate(self.ctrl.feet):
             if b not in supporting:
                 pos, vel, acc = self.foot_ref[k].at(t)
@@ -509,6 +525,79 @@ class _MujocoPlant:
         pass
 
 
+class _Lookahead:
+    """Predictive sampling over target shifts: balance with lookahead, on top of the reactive controller.
+
+    Every ``lookahead_every`` seconds the current state is copied into a scratch simulation and
+    ``lookahead_samples`` candidate plans are rolled out for ``lookahead_horizon`` seconds with the
+    same controller: the previous plan (decayed), no shift, and the previous plan plus Gaussian
+    noise (``lookahead_sigma``); while the previous plan's own rollout costs less than
+    ``lookahead_tolerance`` it is kept without trying the others. A plan shifts the root and
+    centre-of-mass targets and the swing-foot targets horizontally (see :meth:`MujocoWBC._control`),
+    which is how a body that has drifted from the reference steps and leans to recover instead of
+    falling. The plan with the lowest cost (mean body error against the reference over the
+    horizon, and a fall penalty for every step lost) is applied until the next replanning. The
+    rollouts use the MuJoCo model whatever the plant (for PyBullet, model-predictive control with
+    a model of the plant), and only joint torques ever act on the body. Deterministic for a given
+    seed.
+    """
+
+    def __init__(self, tracker, ep, model, kp, kd, seed: int):
+        import mujoco
+
+        # Rollouts at the tracker's own rates: at 240/30 Hz (four times cheaper) they predicted
+        # the body too poorly (walking success 0.27 against 0.67).
+        self.tr, self.ep, self.model = tracker, ep, model
+        self.p = p = tracker.params
+        self.scratch = mujoco.MjData(model)
+        self.plant = _MujocoPlant(model, kp, kd)
+        self.rng = np.random.default_rng(seed)
+        self.n_sub = p.physics_hz // p.control_hz
+        self.interval = 1.0 / p.control_hz
+        self.steps = max(int(round(p.lookahead_horizon * p.control_hz)), 1)
+        self.rollouts, self.seconds = 0, 0.0
+
+    def cost(self, data, t0: float, shift: np.ndarray) -> float:
+        """Mean body error over the horizon (per control step; in masked mode the controlled targets'
+        error plus a tenth of it), plus 1 m for every step after a fall."""
+        import mujoco
+
+        ep, d = self.ep, self.scratch
+        mujoco.mj_copyData(d, self.model, data)
+        total = 0.0
+        limit = 0.8 * self.p.max_error
+        for s in range(self.steps):
+            t = t0 + s * self.interval
+            f = int(round(t * ep.motion.fps))
+            if f >= ep.motion.n_frames:
+                return total / max(s, 1)
+            if s:
+                mujoco.mj_forward(self.model, d)
+            err = float(np.linalg.norm(d.xpos[ep.body_ids] - ep.motion.positions[f], axis=-1).mean())
+            if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
+                return (total + (self.steps - s) * 1.0) / self.steps  # diverged, lost or tipped over
+            # masked mode: the controlled targets are what is tracked; the posture only loosely
+            total += ep.control_error(d, t) + 0.1 * err if self.p.masked else err
+            tau, qacc, _ = self.tr._control(ep, d, t, shift)
+            self.plant.advance(d, ep, tau, qacc, self.n_sub)
+        return total / self.steps
+
+    def plan(self, data, t: float, previous: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        n = self.p.lookahead_samples
+        cands = [0.8 * previous, np.zeros(4)][:n]
+        costs = [self.cost(data, t, cands[0])]
+        if costs[0] >= self.p.lookahead_tolerance:
+            while len(cands) < n:
+                cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
+            costs += [self.cost(data, t, c) for c in cands[1:]]
+        else:
+            cands = cands[:1]
+        self.rollouts += len(cands)
+        self.seconds += time.perf_counter() - t0
+        return cands[int(np.argmin(costs))]
+
+
 class MujocoWBC:
     """Whole-body tracker in MuJoCo (see the module docstring)."""
 
@@ -557,16 +646,20 @@ class MujocoWBC:
         ep = _Episode(embodiment, model, reference, condition, self.params)
         data = mujoco.MjData(model)  # the controller's view of the body (the plant itself in MuJoCo)
         plant = self._plant(embodiment, model, kp, kd)
+        planner = _Lookahead(self, ep, model, kp, kd, int(info.get("seed", 0))) \
+            if self.params.lookahead_samples > 0 else None
         try:
             q0, v0, _ = ep.ref.at(0.0)
             plant.reset(data, q0, v0)
             n_sub = self.params.physics_hz // self.params.control_hz
             interval = 1.0 / self.params.control_hz
+            plan_every = max(int(round(self.params.lookahead_every * self.params.control_hz)), 1)
             n_frames = reference.n_frames
             duration = (n_frames - 1) / reference.fps
             frames_q = []
             diag = {"wrench_residual": [], "torque_saturation": [], "contacts": [], "sim_body_error": []}
             next_frame, step, solve_time, last = 0, 0, 0.0, {}
+            shift = np.zeros(4)
             while True:
                 t = step * interval
                 plant.observe(data)
@@ -585,14 +678,10 @@ class MujocoWBC:
                         break
                 if t > duration + 1e-9:
                     break
-                q_ref, v_ref, a_ref = ep.ref.at(t)
-                contacts = ep.contacts(data, t)
+                if planner is not None and step % plan_every == 0:
+                    shift = planner.plan(data, t, shift)
                 s0 = time.perf_counter()
-                tau, qacc, cinfo = ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts,
-                                                 ep.cart_tasks(data, t, contacts),
-                                                 joint_weight=self._joint_weight(ep),
-                                                 com_ref=ep.centroidal_ref(t),
-                                                 orient_tasks=ep.orient_tasks(t, contacts))
+                tau, qacc, cinfo = self._control(ep, data, t, shift)
                 solve_time += time.perf_counter() - s0
                 last = cinfo
                 plant.advance(data, ep, tau, qacc, n_sub)
@@ -601,7 +690,30 @@ class MujocoWBC:
             plant.close()
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "control_steps": step, "reference_limit_clipped": ep.ref.limit_clipped})
+        if planner is not None:
+            info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds})
         return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
+
+    def _control(self, ep, data, t: float, shift: np.ndarray):
+        """One control step at time t: torques, predicted accelerations and solver info.
+
+        ``shift`` (4,) is the lookahead plan: a horizontal shift of the root and centre-of-mass
+        targets (first two) and of the swing-foot targets (last two), metres; zeros follow the
+        reference as it is. (Sampling a tilt of the root target as well did not help: walking
+        success 0.53 against 0.60.)
+        """
+        q_ref, v_ref, a_ref = ep.ref.at(t)
+        com = ep.centroidal_ref(t)
+        if shift[0] or shift[1]:
+            q_ref = q_ref.copy()
+            q_ref[:2] += shift[:2]
+            if com is not None:
+                com = (com[0] + np.r_[shift[:2], 0.0],) + tuple(com[1:])
+        contacts = ep.contacts(data, t)
+        foot_shift = np.r_[shift[2:4], 0.0] if (shift[2] or shift[3]) else None
+        return ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts, foot_shift),
+                             joint_weight=self._joint_weight(ep), com_ref=com,
+                             orient_tasks=ep.orient_tasks(t, contacts))
 
     def _joint_weight(self, ep):
         if not self.params.masked:

@@ -1,0 +1,62 @@
+"""Predictive sampling in the whole-body tracker (``lookahead_samples``): balance with lookahead.
+
+The reactive controller loses a real walking clip (dataset-2 walk-turn-right, normal) after one
+second: the body drifts from the reference and falls. Rolling candidate target shifts forward
+in a copy of the simulation lets it step and lean back.
+"""
+
+import numpy as np
+import pytest
+
+from physmodpo_core import get_registry
+from physmodpo_plugins.trackers.mujoco_wbc import WBCParams
+
+
+@pytest.fixture(scope="module")
+def smpl():
+    return get_registry().create("embodiment", "smpl", {})
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from physmodpo_core.data.dataset import load_default
+
+    m = next(m for m in load_default("test") if m.name == "dataset-2_walk-turn-right_normal_006")
+    return m.slice(0, 40)
+
+
+def _track(params: dict, motion, emb):
+    return get_registry().create("tracker", "mujoco-wbc", params).track(motion, emb)
+
+
+def test_bad_lookahead_params_are_refused():
+    with pytest.raises(ValueError, match="lookahead"):
+        WBCParams(lookahead_samples=-1)
+    with pytest.raises(ValueError, match="lookahead"):
+        WBCParams(lookahead_samples=4, lookahead_horizon=0.0)
+
+
+def test_one_sample_is_the_reactive_controller(smpl, walk):
+    # a single candidate is the previous plan decayed from zero: always no shift
+    short = walk.slice(0, 20)
+    a = _track({}, short, smpl)
+    b = _track({"lookahead_samples": 1, "lookahead_horizon": 0.2}, short, smpl)
+    assert b.info["lookahead_rollouts"] > 0
+    np.testing.assert_array_equal(a.motion.root_pos, b.motion.root_pos)
+
+
+def test_lookahead_keeps_a_walk_the_reactive_controller_loses(smpl, walk):
+    reactive = _track({}, walk, smpl)
+    assert not reactive.success  # if this starts passing, pick a harder clip: the test must compare
+    params = {"lookahead_samples": 8, "lookahead_every": 0.1}
+    planned = _track(params, walk, smpl)
+    assert planned.success, planned.failure_reason
+    assert float(np.mean(planned.diagnostics["body_pos_error"])) < 0.10
+
+
+def test_lookahead_is_deterministic_for_a_seed(smpl, walk):
+    params = {"lookahead_samples": 4, "lookahead_horizon": 0.3}
+    short = walk.slice(0, 20)
+    a, b = _track(params, short, smpl), _track(params, short, smpl)
+    np.testing.assert_array_equal(a.motion.root_pos, b.motion.root_pos)
+    assert a.info["lookahead_rollouts"] == b.info["lookahead_rollouts"] > 0
