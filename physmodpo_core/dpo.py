@@ -26,7 +26,8 @@ Choices (documented here, since neither the paper nor REFERENCE fixes them):
   for later rounds. A ``reference`` field on :class:`TrainingSettings`, if one is
   added, is read when the argument is not given.
 * Learning rate: linear warm-up from ``lr / warmup_steps`` to ``lr`` over
-  ``warmup_steps`` steps, then constant (the paper names a warm-up and no decay).
+  ``warmup_steps`` steps, then constant (the paper names a warm-up and no decay); when
+  ``max_epochs`` cuts a round short, the warm-up is cut in the same proportion (:func:`n_warmup`).
 * Batches: the pairs are shuffled once per epoch (a permutation drawn from the seed)
   and read in order, so every pair is seen once per epoch; a batch that runs past the
   end of an epoch continues into the next permutation (and a batch larger than the
@@ -50,7 +51,7 @@ from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 
-__all__ = ["dpo_loss", "DPOTrainer", "train_dpo", "implicit_accuracy", "lr_at", "n_steps"]
+__all__ = ["dpo_loss", "DPOTrainer", "train_dpo", "implicit_accuracy", "lr_at", "n_steps", "n_warmup"]
 
 ReferencePolicy = Literal["refresh", "keep"]
 
@@ -106,6 +107,21 @@ def n_steps(settings, n_pairs: int) -> int:
     if cap <= 0 or n_pairs <= 0:
         return int(settings.steps)
     return int(min(settings.steps, max(1, math.ceil(cap * n_pairs / settings.batch_size))))
+
+
+def n_warmup(settings, n_pairs: int) -> int:
+    """Warm-up steps of a round: ``settings.warmup_steps``, scaled down with the steps when
+    ``max_epochs`` caps them, so that the warm-up stays the same share of the round.
+
+    (Unscaled, a 300-step round with 30 warm-up steps capped at 21 steps never reached its
+    learning rate: it ended at 7e-6 of 1e-5.)
+    """
+    import math
+
+    steps = n_steps(settings, n_pairs)
+    if steps >= settings.steps or settings.steps <= 0:
+        return int(settings.warmup_steps)
+    return int(math.ceil(settings.warmup_steps * steps / settings.steps))
 
 
 def lr_at(step: int, lr: float, warmup_steps: int) -> float:
@@ -195,7 +211,8 @@ class DPOTrainer:
         if not params:
             raise ValueError(f"generator {getattr(g, 'name', '?')}: parameter group {s.train_params!r} "
                              f"has no trainable parameters")
-        opt = torch.optim.AdamW(params, lr=lr_at(0, s.lr, s.warmup_steps), weight_decay=s.weight_decay)
+        warmup = n_warmup(s, len(pairs))
+        opt = torch.optim.AdamW(params, lr=lr_at(0, s.lr, warmup), weight_decay=s.weight_decay)
         stream = _BatchStream(len(pairs), seed)
         history: list[dict] = []
         g.set_training(True)
@@ -207,7 +224,7 @@ class DPOTrainer:
             torch.manual_seed(_step_seed(seed, 0, 3))
             bar = tqdm(range(n_steps(s, len(pairs))), desc=desc or f"dpo round {self.rounds + 1}", disable=not progress, leave=False)
             for step in bar:
-                lr = lr_at(step, s.lr, s.warmup_steps)
+                lr = lr_at(step, s.lr, warmup)
                 for group in opt.param_groups:
                     group["lr"] = lr
                 batch = [pairs[i] for i in stream.next(s.batch_size)]

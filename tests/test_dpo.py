@@ -255,6 +255,16 @@ def test_max_epochs_caps_the_steps_of_a_round():
         TrainingSettings(max_epochs=-1.0)
 
 
+def test_a_capped_round_keeps_its_warmup_share():
+    from physmodpo_core.dpo import n_steps, n_warmup
+    from physmodpo_core.spec import TrainingSettings
+
+    s = TrainingSettings(steps=300, batch_size=16, max_epochs=25.0, warmup_steps=30)
+    assert n_steps(s, 13) == 21 and n_warmup(s, 13) == 3  # ceil(30 * 21 / 300): the round reaches its lr
+    assert n_warmup(s, 1000) == 30  # uncapped: as given
+    assert n_warmup(TrainingSettings(steps=60, warmup_steps=10), 5) == 10
+
+
 def test_a_round_runs_the_capped_number_of_steps(gen, pairs):
     g = _reset(gen)
     hist = train_dpo(g, pairs, _settings(steps=30, batch_size=3, max_epochs=4.0), seed=0, progress=False)
