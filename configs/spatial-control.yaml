@@ -2,10 +2,10 @@
 # rewards {track, slide, m2t, control}, dominance, K = 12, 3 rounds, beta = 20, lambda_SFT = 2.
 # Sized for a CPU: 48 training prompts of at most 4 s and 300 optimiser steps of 16 pairs per round
 # (the paper: all of HumanML3D's training prompts, batch 64, 4000 steps, 200 warm-up).
-# max_epochs 25 caps each round at 25 passes over its pairs (13-15 pairs here: about 20 steps):
-# with the full 300 steps (about 370 passes) the generator degraded every round (tracker success on
-# the training prompts 11% -> 6% -> 1%, test success 0.11 -> 0.00); with 20 steps it held
-# (11% -> 13% -> 15%; test rows within a prompt or two of the base).
+# max_epochs 25 caps each round at 25 passes over its pairs (10-15 pairs here: 15-20 steps, the
+# warm-up cut in proportion): with the full 300 steps (about 370 passes) the generator degraded
+# every round (tracker success on the training prompts 11% -> 6% -> 1%, test success 0.11 -> 0.00);
+# capped, it still loses tracker success (11% -> 9% -> 7%; test 0.11 -> 0.02) while jerk falls.
 name: spatial-control
 seed: 0
 embodiment: {name: smpl}
