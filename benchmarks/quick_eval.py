@@ -3,7 +3,7 @@
     python benchmarks/quick_eval.py                                   # mujoco-wbc, SMPL, test split
     python benchmarks/quick_eval.py --set control_hz=120 --jobs 2     # params overrides, two processes
     python benchmarks/quick_eval.py --only walk,run --seconds 4       # some contents, first 4 s of each clip
-    python benchmarks/quick_eval.py --set lookahead_samples=8 --set lookahead_tolerance=0.05   # with lookahead
+    python benchmarks/quick_eval.py --set lookahead_samples=8         # the tracker with lookahead (about 30x slower)
 
 Acrobatic clips are left out (see ``track_real.ACROBATIC``). Prints one row per content,
 the totals, the failure reasons and the speed (tracked seconds per wall second per process).

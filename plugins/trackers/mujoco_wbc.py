@@ -422,13 +422,19 @@ class _Episode:
             return self.mj.mj_id2name(model, self.mj.mjtObj.mjOBJ_BODY, b) or f"body {b}"
         return ""
 
+    def body_error(self, data, frame: int) -> float:
+        """Mean body position error of the simulated state against the reference frame, m."""
+        from physmodpo_core.tracking import body_position_error
+
+        return float(body_position_error(data.xpos[self.body_ids], self.motion.positions[frame]))
+
     def check(self, data, frame: int, t: float) -> tuple[bool, float]:
         """Failure checks at a frame time; returns (ok, body error)."""
         from physmodpo_core.rotations import quat_to_matrix
 
         if not self.monitor.check_state(data.qpos, data.qvel, frame):
             return False, float("nan")
-        err = float(np.linalg.norm(data.xpos[self.body_ids] - self.motion.positions[frame], axis=-1).mean())
+        err = self.body_error(data, frame)
         q_ref, _, _ = self.ref.at(t)
         up = quat_to_matrix(data.qpos[3:7])[:, 2]
         ref_up = quat_to_matrix(q_ref[3:7])[:, 2]
@@ -573,7 +579,7 @@ class _Lookahead:
                 return total / max(s, 1)
             if s:
                 mujoco.mj_forward(self.model, d)
-            err = float(np.linalg.norm(d.xpos[ep.body_ids] - ep.motion.positions[f], axis=-1).mean())
+            err = ep.body_error(d, f)
             if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
                 return (total + (self.steps - s) * 1.0) / self.steps  # diverged, lost or tipped over
             # masked mode: the controlled targets are what is tracked; the posture only loosely
