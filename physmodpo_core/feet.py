@@ -13,7 +13,8 @@ import numpy as np
 
 from .skeleton import Skeleton
 
-__all__ = ["ANKLE_SOLE_HEIGHT", "FOOT_JOINTS", "foot_boxes", "sole_points", "lowest_sole", "rest_sole_heights"]
+__all__ = ["ANKLE_SOLE_HEIGHT", "FOOT_JOINTS", "foot_boxes", "sole_points", "lowest_sole", "rest_sole_heights",
+           "convex_hull", "clip_polygon", "clamp_to_polygon"]
 
 #: Height of the (lower) ankle joint above the sole plane in the rest pose, metres.
 ANKLE_SOLE_HEIGHT = 0.08
@@ -81,3 +82,75 @@ def lowest_sole(skeleton: Skeleton, positions: np.ndarray, world_rotations: np.n
         j = skeleton.index(name)
         pts.append(positions[:, j, None, :] + np.einsum("tij,pj->tpi", world_rotations[:, j], corners))
     return np.concatenate(pts, axis=1)[..., 2].min(axis=1)
+
+
+# ---------------------------------------------------------------------------- support polygons
+
+
+def _cross(o, a, b) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """(H, 2) counter-clockwise convex hull of (N, 2) points (monotone chain; collinear points dropped)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 3:
+        return pts.copy()
+    P = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    lower: list = []
+    upper: list = []
+    for q in P:
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], q) <= 0:
+            lower.pop()
+        lower.append(q)
+    for q in P[::-1]:
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], q) <= 0:
+            upper.pop()
+        upper.append(q)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The part of a convex polygon (H, 2) where ``normal . p <= offset`` (may be empty: (0, 2))."""
+    out = []
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        da, db = float(normal @ a) - offset, float(normal @ b) - offset
+        if da <= 0:
+            out.append(a)
+        if (da < 0 < db) or (db < 0 < da):
+            out.append(a + (b - a) * (da / (da - db)))
+    return np.array(out).reshape(-1, 2)
+
+
+def clamp_to_polygon(p: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
+    """The point of the convex hull of ``pts`` (shrunk by ``margin`` towards its centroid) nearest ``p``.
+
+    The hull's vertices move ``margin`` towards the centroid but never closer than a quarter of
+    their distance, so a small support keeps a region; one point or a segment clamps onto it.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    pts = np.asarray(pts, dtype=np.float64)
+    if len(pts) == 1:
+        return pts[0].copy()
+    centre = pts.mean(axis=0)
+    hull = convex_hull(pts)
+    span = np.linalg.norm(hull - centre, axis=1, keepdims=True)
+    hull = centre + (hull - centre) * np.maximum(span - margin, 0.25 * span) / np.maximum(span, 1e-9)
+    if len(hull) < 3:
+        a, b = hull[0], hull[-1]
+        ab = b - a
+        t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
+        return a + t * ab
+    if all(_cross(hull[i], hull[(i + 1) % len(hull)], p) >= 0 for i in range(len(hull))):
+        return p.copy()
+    best, best_d = p, np.inf
+    for i in range(len(hull)):
+        a, b = hull[i], hull[(i + 1) % len(hull)]
+        ab = b - a
+        q = a + np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0) * ab
+        d = float(np.linalg.norm(p - q))
+        if d < best_d:
+            best, best_d = q, d
+    return best
