@@ -293,6 +293,12 @@ def result_filename(index: int, name: str, n_tasks: int = 0) -> str:
     return f"{index:0{width}d}_{_safe(name)}.npz"
 
 
+def _task_frames(task) -> int:
+    """Frames of a task's reference (0 for tasks that are not :class:`TrackTask`)."""
+    root = getattr(task, "root_pos", None)
+    return int(len(root)) if root is not None else 0
+
+
 def track_many(tasks: Sequence[TrackTask], executor: Executor | str | None = None, out_dir: str | Path | None = None,
                progress: bool = True, *, resume: bool = True, fn: Callable[[TrackTask], TrackResult] = run_task,
                on_result: Callable[[int, TrackResult, bool], None] | None = None,
@@ -337,6 +343,10 @@ def track_many(tasks: Sequence[TrackTask], executor: Executor | str | None = Non
     ex = make_executor(executor) if isinstance(executor, str) else (executor or SerialExecutor())
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="clip", disable=not progress,
                leave=False, file=sys.stderr)
+    if ex.workers > 1:
+        # longest first: with several workers a long clip started last leaves the others idle at
+        # the end; results still come back indexed, so the order of ``results`` is unchanged
+        todo.sort(key=lambda i: -_task_frames(tasks[i]))
     try:
         for k, result in ex.map([tasks[i] for i in todo], fn):
             i = todo[k]

@@ -120,3 +120,29 @@ def test_make_executor_rejects_unknown_names():
     with pytest.raises(ValueError, match="unknown executor"):
         make_executor("ray")
     assert isinstance(make_executor("serial"), SerialExecutor)
+
+
+class _RecordingExecutor(SerialExecutor):
+    """Runs in this process like the serial executor but says it has two workers, and records the order."""
+
+    def __init__(self):
+        super().__init__()
+        self.workers = 2
+        self.order: list[str] = []
+
+    def map(self, tasks, fn):
+        for i, t in enumerate(tasks):
+            self.order.append(t.name)
+            yield i, fn(t)
+
+
+def test_several_workers_start_the_longest_clips_first_and_results_keep_task_order(clips):
+    lengths = (8, 14, 11)
+    cut = [m.slice(0, n) for m, n in zip(clips, lengths)]
+    tasks = tasks_from_motions(cut)
+    ex = _RecordingExecutor()
+    res = track_many(tasks, ex, progress=False)
+    assert ex.order == [cut[1].name, cut[2].name, cut[0].name]
+    assert [r.reference.n_frames for r in res] == list(lengths)
+    one = SerialExecutor()
+    assert [r.reference.name for r in track_many(tasks, one, progress=False)] == [m.name for m in cut]
