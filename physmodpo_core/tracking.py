@@ -17,11 +17,13 @@ A tracker episode:
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rotations import quat_normalize, quat_slerp
+from .rotations import quat_normalize
 from .types import Condition, Motion, TrackResult
 
 __all__ = ["Reference", "foot_contacts_from_reference", "FailureMonitor", "assemble_result",
@@ -96,14 +98,31 @@ class Reference:
         return self.qpos.shape[0]
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(qpos, qvel, qacc) at time ``t`` seconds (clamped to the clip)."""
-        u = float(np.clip(t * self.fps, 0.0, self.n_frames - 1))
-        i0 = int(np.floor(u))
-        i1 = min(i0 + 1, self.n_frames - 1)
+        """(qpos, qvel, qacc) at time ``t`` seconds (clamped to the clip); the root quaternion by slerp."""
+        n = self.qpos.shape[0]
+        u = min(max(t * self.fps, 0.0), n - 1.0)
+        i0 = int(u)
         w = u - i0
+        if w < 1e-12 or i0 + 1 >= n:
+            return self.qpos[i0].copy(), self.qvel[i0].copy(), self.qacc[i0].copy()
+        i1 = i0 + 1
         q = (1 - w) * self.qpos[i0] + w * self.qpos[i1]
-        q[3:7] = quat_slerp(self.qpos[i0, 3:7], self.qpos[i1, 3:7], w)
+        q[3:7] = _slerp(self.qpos[i0, 3:7], self.qpos[i1, 3:7], w)
         return q, (1 - w) * self.qvel[i0] + w * self.qvel[i1], (1 - w) * self.qacc[i0] + w * self.qacc[i1]
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, w: float) -> np.ndarray:
+    """Slerp between two unit quaternions (one pair; :func:`quat_slerp` without its broadcasting)."""
+    dot = float(q0 @ q1)
+    if dot < 0.0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = (1.0 - w) * q0 + w * q1
+    else:
+        theta = math.acos(min(dot, 1.0))
+        s = math.sin(theta)
+        q = (math.sin((1.0 - w) * theta) / s) * q0 + (math.sin(w * theta) / s) * q1
+    return q / math.sqrt(float(q @ q))
 
 
 def foot_contacts_from_reference(sole_heights: np.ndarray, sole_speeds: np.ndarray, height: float = 0.035,

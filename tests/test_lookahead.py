@@ -60,3 +60,19 @@ def test_lookahead_is_deterministic_for_a_seed(smpl, walk):
     a, b = _track(params, short, smpl), _track(params, short, smpl)
     np.testing.assert_array_equal(a.motion.root_pos, b.motion.root_pos)
     assert a.info["lookahead_rollouts"] == b.info["lookahead_rollouts"] > 0
+
+
+def test_reuse_keeps_a_predicted_plan_without_new_rollouts(smpl):
+    """On a standing clip the kept plan's own rollout predicts it within tolerance: most replannings
+    need no rollout, and the clip is tracked as well."""
+    from physmodpo_core.data.dataset import load_default
+
+    bow = next(m for m in load_default("test") if m.meta.get("content") == "bow").slice(0, 45)
+    base = {"lookahead_samples": 4, "lookahead_horizon": 0.4}
+    a = _track(base, bow, smpl)
+    b = _track({**base, "lookahead_reuse": 0.2}, bow, smpl)
+    assert a.success and b.success
+    assert b.info["lookahead_reused"] > 0 and a.info["lookahead_reused"] == 0
+    assert b.info["lookahead_rollouts"] < 0.6 * a.info["lookahead_rollouts"]
+    err = [float(np.mean(r.diagnostics["body_pos_error"])) for r in (a, b)]
+    assert err[1] < err[0] + 0.01

@@ -55,6 +55,8 @@ class WBCParams:
     ll_damping: float = 0.1  #: low-level joint PD damping, seconds (kd = ll_damping * kp)
     contact_height: float = 0.035  #: reference foot planted below this sole height, m
     contact_speed: float = 0.6  #: ... and slower than this, m/s
+    landing_height: float = 0.0  #: ... or below this sole height (0 = off), m
+    landing_speed: float = 2.5  #: ... and slower than this, m/s (a foot landing or pushing off)
     release_height: float = 0.012  #: ... and, on the cleaned floor, its sole lower than this, m (0 = off)
     contacts_from_reference: bool = True  #: push only on feet the reference has planted (else on any touching foot)
     sole_contacts: bool = True  #: push on the sole corners the reference has down (else on MuJoCo's contact points)
@@ -67,6 +69,8 @@ class WBCParams:
     w_com: float = 100.0  #: joint QP: weight of the centre-of-mass acceleration task
     w_angmom: float = 0.0  #: joint QP: weight of the angular-momentum rate task (0 = off)
     cop_margin: float = 0.01  #: centre of pressure kept this far inside the support polygon, m
+    torque_limit_passes: int = 3  #: joint QP: re-solves with penalties on torques beyond their limits (0 = clip only)
+    w_torque_limit: float = 1e5  #: ... weight of those penalties (per squared fraction of the limit)
     step_gain: float = 0.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error
     max_step_offset: float = 0.25  #: bound on that shift, m
     lookahead_samples: int = 0  #: predictive sampling: candidate plans tried per replanning (0 = off, reactive only)
@@ -74,6 +78,7 @@ class WBCParams:
     lookahead_every: float = 0.05  #: ... replanning period, s
     lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
     lookahead_tolerance: float = 0.05  #: ... keep the previous plan unsampled while its rollout costs less, m
+    lookahead_reuse: float = 0.0  #: ... no new rollout while the kept plan's rollout predicts that for this long, s (0 = off)
     masked: bool = False  #: follow only the condition's controlled targets
     posture_weight: float = 0.1  #: masked mode: weight of the reference posture relative to w_joint
 
@@ -160,6 +165,12 @@ def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_fr
     return np.clip(gaussian_smooth(off[:, None], smooth_frames)[:, 0], -limit, limit)
 
 
+def _up_axis(quat: np.ndarray) -> np.ndarray:
+    """The body's z axis in the world frame, from its (w, x, y, z) quaternion."""
+    w, x, y, z = quat / np.sqrt(quat @ quat)
+    return np.array([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
+
+
 class _Episode:
     """State shared by the MuJoCo and PyBullet episode loops (simulator-neutral parts)."""
 
@@ -177,10 +188,14 @@ class _Episode:
         gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
                          params.w_root, params.w_joint, params.w_foot, params.w_target, params.mu,
                          com_freq=params.com_freq, cop_margin=params.cop_margin, joint_qp=params.joint_qp,
-                         w_com=params.w_com, w_angmom=params.w_angmom)
+                         w_com=params.w_com, w_angmom=params.w_angmom,
+                         torque_limit_passes=params.torque_limit_passes, w_torque_limit=params.w_torque_limit)
         self.ctrl = WholeBodyController(embodiment, model, gains)
         skel = embodiment.skeleton
         self.body_ids = body_ids(embodiment, model)
+        self.body_slot = {}
+        for j, b in enumerate(self.body_ids):
+            self.body_slot.setdefault(b, j)
         self.foot_joint = [skel.index(f) if f in skel.joint_names else None for f in embodiment.feet]
         # reference foot contacts from the reference's own FK
         ref_pos = reference.positions
@@ -189,6 +204,11 @@ class _Episode:
                            if reference.n_frames > 1 else np.zeros(1) for j in self.foot_joint], -1)
         self.ref_contact = foot_contacts_from_reference(heights, speeds, params.contact_height,
                                                         params.contact_speed)
+        if params.landing_height > 0:
+            # a foot already at the floor while the capture still moves it (a landing or a push-off
+            # smeared over a frame or two at 30 fps) supports the body too
+            self.ref_contact |= foot_contacts_from_reference(heights, speeds, params.landing_height,
+                                                             params.landing_speed)
         # the cleaned target: planted feet put exactly on the floor frame by frame
         self.target = reference.replace(root_pos=reference.root_pos + np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
@@ -210,6 +230,7 @@ class _Episode:
             self.angmom_ref = ReferenceBodies(ang, reference.fps, smooth_frames=2.0)
         self.monitor = FailureMonitor(max_error=params.max_error)
         self.floor_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == 0}
+        self.floor_mask = np.asarray(model.geom_bodyid) == 0
         self.foot_body_set = set(self.ctrl.feet)
         self.foot_index = {b: k for k, b in enumerate(self.ctrl.feet)}
         self.ref_heights = ref_pos[..., 2]
@@ -322,14 +343,7 @@ class _Episode:
         so a foot that lands on an edge is turned flat (or onto the reference's edge) under load
         and the support polygon is the reference's, not a single corner.
         """
-        touching = set()
-        model = self.model
-        for i in range(data.ncon):
-            c = data.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            other = g2 if g1 in self.floor_geoms else g1 if g2 in self.floor_geoms else None
-            if other is not None:
-                touching.add(int(model.geom_bodyid[other]))
+        touching = set(self.floor_contact_bodies(data).tolist())
         out = []
         for k, b in enumerate(self.ctrl.feet):
             if self.p.contacts_from_reference and not self.ref_contact[frame, k]:
@@ -340,10 +354,17 @@ class _Episode:
             down = self.sole_down[frame, k] if self.p.contacts_from_reference else np.ones(len(pts), bool)
             if not down.any():
                 down = pts[:, 2] <= pts[:, 2].min() + 1e-9
-            for p_, d in zip(pts, down):
-                if d:
-                    out.append((b, p_, max(float(p_[2]), 0.0)))
+            out.extend((b, p_, max(float(p_[2]), 0.0)) for p_ in pts[down])
         return out
+
+    def floor_contact_bodies(self, data) -> np.ndarray:
+        """Bodies of the geoms in contact with the floor, one entry per contact."""
+        if not data.ncon:
+            return np.zeros(0, int)
+        geom = data.contact.geom[: data.ncon]
+        on_floor = self.floor_mask[geom]
+        other = np.where(on_floor[:, 0], geom[:, 1], geom[:, 0])[on_floor.any(1)]
+        return self.model.geom_bodyid[other]
 
     def centroidal_ref(self, t: float):
         """(com pos, vel, acc, angular momentum, its rate) of the reference at t, or None."""
@@ -400,26 +421,13 @@ class _Episode:
 
     def bad_contact(self, data, frame: int) -> str:
         """Name of a non-foot body touching the floor where the reference body is not near it."""
-        model = self.model
-        for i in range(data.ncon):
-            c = data.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if g1 in self.floor_geoms:
-                other = g2
-            elif g2 in self.floor_geoms:
-                other = g1
-            else:
-                continue
-            b = int(model.geom_bodyid[other])
+        for b in self.floor_contact_bodies(data).tolist():
             if b in self.foot_body_set:
                 continue
-            try:
-                j = self.body_ids.index(b)
-            except ValueError:
-                j = None
+            j = self.body_slot.get(b)
             if j is not None and self.ref_heights[frame, j] < self.monitor.ground_clearance + 0.1:
                 continue
-            return self.mj.mj_id2name(model, self.mj.mjtObj.mjOBJ_BODY, b) or f"body {b}"
+            return self.mj.mj_id2name(self.model, self.mj.mjtObj.mjOBJ_BODY, b) or f"body {b}"
         return ""
 
     def body_error(self, data, frame: int) -> float:
@@ -430,21 +438,19 @@ class _Episode:
 
     def check(self, data, frame: int, t: float) -> tuple[bool, float]:
         """Failure checks at a frame time; returns (ok, body error)."""
-        from physmodpo_core.rotations import quat_to_matrix
-
         if not self.monitor.check_state(data.qpos, data.qvel, frame):
             return False, float("nan")
         err = self.body_error(data, frame)
         q_ref, _, _ = self.ref.at(t)
-        up = quat_to_matrix(data.qpos[3:7])[:, 2]
-        ref_up = quat_to_matrix(q_ref[3:7])[:, 2]
+        up, ref_up = _up_axis(data.qpos[3:7]), _up_axis(q_ref[3:7])
         check_err = self.control_error(data, t) if self.p.masked else err
         ok = self.monitor.check_pose(float(data.qpos[2]), float(q_ref[2]), up, ref_up, check_err,
                                      self.bad_contact(data, frame), frame)
         return ok, err
 
-    def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, s: float, h: float) -> np.ndarray:
-        """ctrl for the physics step starting ``s`` seconds into the control interval.
+    def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, s, h: float) -> np.ndarray:
+        """ctrl for the physics step starting ``s`` seconds into the control interval (an array of
+        ``s`` (n, 1) gives n rows).
 
         The actuators compute ``kp * (ctrl - q) - kd * qdot`` with the damping implicit (on the
         step's end velocity), so this ctrl gives exactly ``tau`` while the body follows the
@@ -523,8 +529,9 @@ class _MujocoPlant:
 
         q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
         h = self.model.opt.timestep
+        ctrl = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, h * np.arange(n_sub)[:, None], h)
         for k in range(n_sub):
-            data.ctrl[:] = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, k * h, h)
+            data.ctrl[:] = ctrl[k]
             mujoco.mj_step(self.model, data)
 
     def close(self) -> None:
@@ -561,47 +568,75 @@ class _Lookahead:
         self.n_sub = p.physics_hz // p.control_hz
         self.interval = 1.0 / p.control_hz
         self.steps = max(int(round(p.lookahead_horizon * p.control_hz)), 1)
-        self.rollouts, self.seconds = 0, 0.0
+        self.rollouts, self.seconds, self.reused = 0, 0.0, 0
+        self.kept = None  # (time, plan, per-step costs) of the rollout that chose the plan in use
+        self.last_steps: list[float] = []
 
     def cost(self, data, t0: float, shift: np.ndarray) -> float:
         """Mean body error over the horizon (per control step; in masked mode the controlled targets'
-        error plus a tenth of it), plus 1 m for every step after a fall."""
+        error plus a tenth of it), plus 1 m for every step after a fall. The per-step costs of the
+        last rollout stay in :attr:`last_steps` (a fall fills the lost steps with 1 m)."""
         import mujoco
 
         ep, d = self.ep, self.scratch
         mujoco.mj_copyData(d, self.model, data)
-        total = 0.0
+        steps = []
         limit = 0.8 * self.p.max_error
         for s in range(self.steps):
             t = t0 + s * self.interval
             f = int(round(t * ep.motion.fps))
             if f >= ep.motion.n_frames:
-                return total / max(s, 1)
+                self.last_steps = steps
+                return sum(steps) / max(s, 1)
             if s:
                 mujoco.mj_forward(self.model, d)
             err = ep.body_error(d, f)
             if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
-                return (total + (self.steps - s) * 1.0) / self.steps  # diverged, lost or tipped over
+                steps += [1.0] * (self.steps - s)  # diverged, lost or tipped over
+                break
             # masked mode: the controlled targets are what is tracked; the posture only loosely
-            total += ep.control_error(d, t) + 0.1 * err if self.p.masked else err
+            steps.append(ep.control_error(d, t) + 0.1 * err if self.p.masked else err)
             tau, qacc, _ = self.tr._control(ep, d, t, shift)
             self.plant.advance(d, ep, tau, qacc, self.n_sub)
-        return total / self.steps
+        self.last_steps = steps
+        return sum(steps) / self.steps
+
+    def _still_good(self, t: float, previous: np.ndarray) -> bool:
+        """Whether the rollout that chose ``previous`` still predicts it to stay within tolerance for at
+        least ``lookahead_reuse`` seconds (or to the clip's end): then no new rollout is needed."""
+        if self.p.lookahead_reuse <= 0 or self.kept is None:
+            return False
+        t_plan, plan, steps = self.kept
+        if not np.array_equal(plan, previous):
+            return False
+        k = int(round((t - t_plan) / self.interval))
+        rest = steps[k:]
+        to_end = int((self.ep.motion.duration - t) / self.interval)
+        need = min(int(round(self.p.lookahead_reuse / self.interval)), to_end)
+        return len(rest) >= max(need, 1) and float(np.mean(rest)) < self.p.lookahead_tolerance
 
     def plan(self, data, t: float, previous: np.ndarray) -> np.ndarray:
+        if self._still_good(t, previous):
+            self.reused += 1
+            return previous
         t0 = time.perf_counter()
         n = self.p.lookahead_samples
         cands = [0.8 * previous, np.zeros(4)][:n]
         costs = [self.cost(data, t, cands[0])]
+        steps = [self.last_steps]
         if costs[0] >= self.p.lookahead_tolerance:
             while len(cands) < n:
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
-            costs += [self.cost(data, t, c) for c in cands[1:]]
+            for c in cands[1:]:
+                costs.append(self.cost(data, t, c))
+                steps.append(self.last_steps)
         else:
             cands = cands[:1]
         self.rollouts += len(cands)
         self.seconds += time.perf_counter() - t0
-        return cands[int(np.argmin(costs))]
+        best = int(np.argmin(costs))
+        self.kept = (t, cands[best], steps[best])
+        return cands[best]
 
 
 class MujocoWBC:
@@ -697,7 +732,8 @@ class MujocoWBC:
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "control_steps": step, "reference_limit_clipped": ep.ref.limit_clipped})
         if planner is not None:
-            info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds})
+            info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds,
+                         "lookahead_reused": planner.reused})
         return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
 
     def _control(self, ep, data, t: float, shift: np.ndarray):
