@@ -20,3 +20,20 @@ def test_a_retargeted_wave_is_tracked(robot):
     r = reg.create("tracker", "mujoco-wbc", {}).track(emb.retarget(wave), emb)
     assert r.success, r.failure_reason
     assert float(np.mean(r.diagnostics["body_pos_error"])) < 0.05
+
+
+def test_the_h1_holds_a_guide_gesture_once_its_centre_of_mass_target_is_met():
+    """With the old weak centre-of-mass task (cost 5, no support check) the H1's retargeted CoM sat
+    8 cm ahead of the human's and the robot fell 1.2 s into this clip; now it is held."""
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.embodiments import retarget_ik
+
+    clip = next(m for m in load_default("test") if m.name.startswith("dataset-1_guide_feminine")).slice(0, 50)
+    reg = get_registry()
+    emb = reg.create("embodiment", "unitree-h1", {})
+    tracker = reg.create("tracker", "mujoco-wbc", {})
+    now = tracker.track(retarget_ik.retarget_to_robot(emb, clip), emb)
+    assert now.success, now.failure_reason
+    assert float(np.max(now.diagnostics["sim_body_error"])) < 0.03
+    before = tracker.track(retarget_ik.retarget_to_robot(emb, clip, com_cost=5.0, com_support=False), emb)
+    assert not before.success and before.failure_frame < 45

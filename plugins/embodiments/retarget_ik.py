@@ -27,6 +27,13 @@ Method (:func:`retarget_to_robot`)
    centre-of-mass task (:data:`COM_COST`): the robot's CoM at the scaled human CoM
    (the SMPL humanoid's mass distribution), so the robot stands over its feet
    where the human did. Angles are finally clipped to the joint ranges.
+   **Supported CoM** (``com_support``, :func:`_supported_com`): that target is
+   first shifted horizontally where its zero-moment point (point mass) would lie
+   outside what the robot's feet on the floor can hold: the hull of their soles
+   at their targets, each cut to where its ankle pitch torque carries its share of
+   the weight. The H1's 40 N m ankles hold its 51 kg only 8 cm ahead of the ankle
+   on one foot (its toes reach 14 cm), so a human's forward lean on a robot's short
+   feet is taken back over them.
 4. **Ground.** On frames where a foot is in stance the root is shifted
    vertically so the lowest sole point is at z = 0; in between the shift is
    interpolated and never lets a sole below the floor.
@@ -50,14 +57,22 @@ import numpy as np
 from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
-           "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "human_com"]
+           "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "COM_MARGIN",
+           "ANKLE_TORQUE_SHARE", "COM_SMOOTH_S", "human_com"]
 
 ITERS = 10
 FIRST_ITERS = 60
 #: weight of the horizontal centre-of-mass task: the robot's CoM at the scaled human CoM, so that
 #: it stands over its feet where the human did (a robot's heavy torso on human proportions otherwise
 #: leans the CoM ahead of its toes: the H1 standing pose had it 5 cm in front of its support)
-COM_COST = 5.0
+COM_COST = 50.0  # (at 5 the IK left the H1's CoM 2 to 8 cm off its target on standing clips)
+#: the centre-of-mass target's zero-moment point is kept this far inside the feet's support, m
+COM_MARGIN = 0.02
+#: ... and within the part of each sole where this share of its ankle's pitch torque limit holds the
+#: weight on it (the H1's 40 N m ankles carry its 51 kg only 8 cm ahead of the ankle on one foot)
+ANKLE_TORQUE_SHARE = 0.7
+#: ... moves of the target smoothed over this, s (std)
+COM_SMOOTH_S = 0.1
 CONTACT_HEIGHT = 0.05  # m, human sole above the floor
 CONTACT_SPEED = 0.6  # m/s, human foot speed
 
@@ -92,19 +107,23 @@ def _smooth_runs(c: np.ndarray, min_len: int = 3) -> np.ndarray:
     return c
 
 
-def foot_contacts(positions: np.ndarray, fps: float) -> np.ndarray:
-    """(T, 2) bool stance flags (left, right) of an SMPL motion's joint positions (T, 24, 3)."""
+def foot_contacts(positions: np.ndarray, fps: float, max_speed: float = CONTACT_SPEED) -> np.ndarray:
+    """(T, 2) bool stance flags (left, right) of an SMPL motion's joint positions (T, 24, 3).
+
+    A foot is in stance where its sole is within :data:`CONTACT_HEIGHT` of the floor and it moves
+    slower than ``max_speed`` (``inf``: every foot on the floor, a landing or pushing-off one too).
+    """
     from physmodpo_core.skeleton import SMPL_JOINTS
 
     J = {n: i for i, n in enumerate(SMPL_JOINTS)}
     out = np.zeros((positions.shape[0], 2), dtype=bool)
+    ankle_sole, toe_sole = _smpl_sole_heights()
     for k, s in enumerate(("left", "right")):
         a, t = positions[:, J[f"{s}_ankle"]], positions[:, J[f"{s}_foot"]]
-        ankle_sole, toe_sole = _smpl_sole_heights()
         h = np.minimum(a[:, 2] - ankle_sole, t[:, 2] - toe_sole)
         mid = 0.5 * (a + t)
         v = np.gradient(mid, axis=0) * fps if len(mid) > 1 else np.zeros_like(mid)
-        out[:, k] = _smooth_runs((h < CONTACT_HEIGHT) & (np.linalg.norm(v, axis=1) < CONTACT_SPEED))
+        out[:, k] = _smooth_runs((h < CONTACT_HEIGHT) & (np.linalg.norm(v, axis=1) < max_speed))
     return out
 
 
@@ -168,7 +187,8 @@ def human_com(motion) -> np.ndarray:
 
 
 def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = FIRST_ITERS,
-                      solver: str = "daqp", posture_cost: float = 0.02, com_cost: float = COM_COST):
+                      solver: str = "daqp", posture_cost: float = 0.02, com_cost: float = COM_COST,
+                      com_support: bool = True):
     """Retarget an SMPL :class:`~physmodpo_core.types.Motion` to ``robot`` (a :class:`._robot.RobotEmbodiment`).
 
     Returns the robot motion at 30 fps with ``extras["qpos"]`` (T, nq) and
@@ -285,6 +305,11 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
     com_task = None
     if com_cost > 0:
         com_targ = scale * human_com(motion)
+        if com_support:
+            # every foot on the floor may carry weight (a walk's double support is mostly feet landing
+            # or pushing off, which the stance flags leave out); stance feet are at their targets
+            touching = foot_contacts(P, motion.fps, max_speed=np.inf)
+            com_targ = _supported_com(robot, model, data, com_targ, touching, targ, orient, side_foot)
         com_task = mink.ComTask(cost=np.array([com_cost, com_cost, 0.0]))
         tasks.append(com_task)
     posture = mink.PostureTask(model, cost=posture_cost)
@@ -336,6 +361,96 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
     meta.update(retarget_error_m=float(err), retarget_scale=float(scale), joint_limit_hits=hits,
                 retarget_seconds=time.perf_counter() - t0, retarget_robot=robot.name, source_skeleton="smpl")
     return out.replace(meta=meta, extras={"qpos": qpos, "foot_contact": contacts})
+
+
+def _ankle_pitch(robot, model, data, foot: str) -> tuple[float, np.ndarray]:
+    """(torque limit, rest anchor relative to the foot origin) of the foot's pitch hinge.
+
+    The pitch hinge is the nearest hinge on the foot or up its chain whose rest axis is the
+    lateral one (world y); ``(inf, 0)`` when there is none.
+    """
+    import mujoco
+
+    data.qpos[:] = model.qpos0
+    mujoco.mj_kinematics(model, data)
+    fb = b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, foot)
+    while b > 0:
+        axis = robot.hinge_axes.get(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b))
+        if axis is not None and abs(axis[1]) > 0.9:
+            j = int(model.body_jntadr[b])
+            limit = float(robot.torque_limits[robot.joint_names.index(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j))])
+            return limit, np.array(data.xanchor[j]) - np.array(data.xpos[fb])  # mj_kinematics sets xanchor
+        b = int(model.body_parentid[b])
+    return float("inf"), np.zeros(3)
+
+
+def _zero_moment_point(com: np.ndarray, fps: float, sigma: float = 2.0) -> np.ndarray:
+    """(T, 2) zero-moment point of a point mass on the path ``com`` (T, 3): ``c - z c'' / (g + z'')``.
+
+    The path is smoothed (``sigma`` frames) before differentiation and extended at both ends at its
+    end velocities, so a clip cut in mid-stride gets no made-up braking at its ends.
+    """
+    from physmodpo_core.tracking import gaussian_smooth
+
+    T = len(com)
+    if T < 3:
+        return com[:, :2].copy()
+    r = int(np.ceil(3 * sigma)) + 2
+    steps = np.arange(1, r + 1)[:, None]
+    ext = np.concatenate([com[0] - (com[1] - com[0]) * steps[::-1], com, com[-1] + (com[-1] - com[-2]) * steps])
+    c = gaussian_smooth(ext, sigma)
+    acc = (np.gradient(np.gradient(c, axis=0), axis=0) * fps ** 2)[r:-r]
+    c = c[r:-r]
+    return c[:, :2] - c[:, 2:3] * acc[:, :2] / np.maximum(9.81 + acc[:, 2:3], 1.0)
+
+
+def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, targ: dict, orient: dict,
+                   side_foot: dict) -> np.ndarray:
+    """The centre-of-mass targets (T, 3) shifted horizontally so that their zero-moment point is supported.
+
+    Per frame with a foot on the floor (``on_floor`` (T, 2), left and right): the support is the
+    convex hull of those feet's soles at their targets (position ``targ["<side>_ankle"]``,
+    orientation ``orient[foot]``), each sole cut to where its ankle pitch torque carries its share
+    of the weight (:data:`ANKLE_TORQUE_SHARE` of ``n * tau / (m g)`` ahead of and behind the
+    ankle with ``n`` feet down), shrunk by :data:`COM_MARGIN`. The target's zero-moment point
+    (:func:`_zero_moment_point`) is what must lie in it -- not the centre of mass, which a walk
+    carries ahead of the stance foot -- and where it does not, the centre of mass moves by the
+    amount that takes it there. The moves are smoothed over :data:`COM_SMOOTH_S`, so the target
+    does not jump when a foot lands and the shift hardly changes the point's own acceleration.
+    """
+    import mujoco
+
+    from physmodpo_core.feet import clamp_to_polygon, clip_polygon, convex_hull
+    from physmodpo_core.tracking import gaussian_smooth
+    from physmodpo_core.types import CANONICAL_FPS
+
+    mg = robot.total_mass * 9.81
+    rest, usable = {}, {}  # per side: rest rotation; per (side, feet down): the usable sole (rest frame)
+    for s, foot in side_foot.items():
+        limit, anchor = _ankle_pitch(robot, model, data, foot)  # leaves data at the rest pose
+        rest[s] = np.array(data.xmat[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, foot)]).reshape(3, 3)
+        # the sole in the rest frame, which is world-aligned: x forward, y left
+        sole = convex_hull((robot.sole_points[foot] @ rest[s].T)[:, :2])
+        for n in (1, 2):
+            poly = sole
+            if np.isfinite(limit):
+                reach = ANKLE_TORQUE_SHARE * n * limit / mg
+                poly = clip_polygon(poly, np.array([1.0, 0.0]), anchor[0] + reach)
+                poly = clip_polygon(poly, np.array([-1.0, 0.0]), reach - anchor[0])
+                if not len(poly):
+                    poly = anchor[None, :2]
+            usable[s, n] = np.c_[poly, np.zeros(len(poly))]
+    zmp = _zero_moment_point(com, CANONICAL_FPS)
+    delta = np.zeros_like(com)
+    for t in range(len(com)):
+        down = [s for k, s in enumerate(("left", "right")) if on_floor[t, k]]
+        pts = []
+        for s in down:
+            turn = orient[side_foot[s]][t] @ rest[s].T  # from the rest frame to the target's
+            pts.append(targ[f"{s}_ankle"][t, :2] + (usable[s, len(down)] @ turn.T)[:, :2])
+        if pts:
+            delta[t, :2] = clamp_to_polygon(zmp[t], np.vstack(pts), COM_MARGIN) - zmp[t]
+    return com + gaussian_smooth(delta, COM_SMOOTH_S * CANONICAL_FPS)
 
 
 def _sole_heights_and_points(robot, model, data, qpos, pts, names):
