@@ -4,7 +4,7 @@ whether it catches implausible input.
     python benchmarks/track_real.py                          # SMPL, embedded test split + DeepMimic clips
     python benchmarks/track_real.py --embodiments smpl,unitree-g1,unitree-h1 --trackers mujoco-wbc,pybullet-wbc
 
-Prints three tables:
+Prints four tables:
 
 1. per content label: clips, success rate (no fall, mean body error under 0.5 m throughout),
    mean and max body position error, foot-skating ratio and jerk of the tracked motion
@@ -12,8 +12,10 @@ Prints three tables:
    apart from the rest;
 2. speed: tracked seconds per wall-clock second on one core, and the ratio of a tracked
    second's cost to the raw ``mj_step`` cost of the same model and timestep (contacts
-   included: the raw run steps the body standing on the floor);
-3. implausible input: the same clips with the feet made to skate, the body lifted 10 cm and
+   included: the raw run steps the body standing on the floor), and the retargeting speed;
+3. the project's executor with one worker against two processes on the same clips
+   (throughput and whether the results are identical);
+4. implausible input: the same clips with the feet made to skate, the body lifted 10 cm and
    time-stretched 3x faster, against the originals.
 """
 
@@ -100,6 +102,40 @@ def _variants(m):
             "lifted 10 cm": m.replace(root_pos=lifted), "3x faster": fast}
 
 
+def _pool_table(motions, tracker: str) -> None:
+    """Throughput of the project's executor with one worker and with two, on the same tasks.
+
+    Each executor first runs a few short warm-up tasks (a worker process imports the project and
+    builds its tracker once, then keeps it), so the table shows the steady-state throughput; the
+    cold column includes that start.
+    """
+    from physmodpo_core.executor import ProcessPoolExecutor, SerialExecutor, TrackTask, track_many
+    from physmodpo_core.trackio import track_results_equal
+
+    tasks = [TrackTask.from_motion(m, tracker=tracker) for m in motions]
+    warm = [TrackTask.from_motion(m.slice(0, 10), tracker=tracker) for m in motions[:4]]
+    rows = []
+    for label, ex in (("1 worker (serial)", SerialExecutor()), ("2 workers (processes)", ProcessPoolExecutor(2))):
+        with ex:
+            t0 = time.perf_counter()
+            track_many(warm, ex, progress=False)
+            start = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            results = track_many(tasks, ex, progress=False)
+            wall = time.perf_counter() - t0
+        rows.append((label, sum(r.motion.n_frames / r.motion.fps for r in results), wall, start, results))
+    same = all(track_results_equal(a, b) for a, b in zip(rows[0][4], rows[1][4]))
+    print(f"\n== executor: 1 worker against 2 ({tracker} on SMPL, {len(tasks)} clips) ==")
+    print(f"{'executor':<24} {'tracked s':>10} {'wall s':>8} {'tracked s / wall s':>19} {'start s':>8} "
+          f"{'cold tracked s / wall s':>24}")
+    for label, tracked, wall, start, _ in rows:
+        print(f"{label:<24} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>19.2f} {start:>8.1f} "
+              f"{tracked / (wall + start):>24.2f}")
+    print(f"2 workers / 1 worker throughput: {rows[0][2] / rows[1][2]:.2f}x warm, "
+          f"{(rows[0][2] + rows[0][3]) / (rows[1][2] + rows[1][3]):.2f}x cold; results identical: {same}")
+    print("(start: the warm-up tasks, which include starting the workers; a worker keeps its tracker)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--embodiments", default="smpl")
@@ -108,6 +144,7 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=0, help="clips of the split (0 = all)")
     ap.add_argument("--no-deepmimic", action="store_true")
     ap.add_argument("--implausible", type=int, default=6, help="clips in the implausible-input table")
+    ap.add_argument("--pool", type=int, default=16, help="clips in the 1-against-2-workers table (0 = skip)")
     args = ap.parse_args(argv)
 
     import torch
@@ -120,20 +157,26 @@ def main(argv=None) -> int:
     print(f"{len(clips)} clips ({args.split} split{' + DeepMimic' if not args.no_deepmimic else ''})\n")
     speed_rows = []
     retargeted: dict = {}
+    retarget_time: dict = collections.defaultdict(lambda: [0.0, 0])  # embodiment -> [seconds, frames]
     for tname, name in [(t, e) for t in args.trackers.split(",") for e in args.embodiments.split(",")]:
         tracker = reg.create("tracker", tname, {})
         emb = reg.create("embodiment", name, {})
         feet = _feet(emb)
         groups: dict[str, list] = collections.defaultdict(list)
-        wall = tracked = 0.0
+        wall = tracked = ctrl = 0.0
         for i, (motion, label) in enumerate(clips):
             if (name, i) not in retargeted:
                 retargeted[(name, i)] = emb.retarget(motion)
+                seconds = retargeted[(name, i)].meta.get("retarget_seconds")
+                if seconds is not None:
+                    retarget_time[name][0] += float(seconds)
+                    retarget_time[name][1] += retargeted[(name, i)].n_frames
             ref = retargeted[(name, i)]
             t0 = time.perf_counter()
             r = tracker.track(ref, emb)
             wall += time.perf_counter() - t0
             tracked += r.motion.n_frames / ref.fps
+            ctrl += float(r.info.get("controller_seconds", 0.0))
             acro = any(a in label for a in ACROBATIC)
             groups[("acrobatic: " if acro else "") + label].append(r)
         print(f"== {tname} on {name} ==")
@@ -148,16 +191,25 @@ def main(argv=None) -> int:
         if acro:
             print(_row("ALL acrobatic", acro, feet, 30.0))
         raw = _raw_step_seconds(tracker, emb, min(tracked, 20.0)) * (tracked / min(tracked, 20.0))
-        speed_rows.append((f"{tname}/{name}", tracked, wall, raw))
+        speed_rows.append((f"{tname}/{name}", tracked, wall, raw, ctrl))
         print()
 
     print("== speed (one core) ==")
     print(f"{'tracker/embodiment':<26} {'tracked s':>10} {'wall s':>8} {'x real time':>12} {'raw mj_step s':>14} "
-          f"{'cost / raw':>11}")
-    for name, tracked, wall, raw in speed_rows:
-        print(f"{name:<26} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f}")
+          f"{'cost / raw':>11} {'controller s':>13}")
+    for name, tracked, wall, raw, ctrl in speed_rows:
+        print(f"{name:<26} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f} "
+              f"{ctrl:>13.1f}")
     print("(raw mj_step: the MuJoCo model at the tracker's physics rate, standing on the floor; for PyBullet\n"
-          " trackers the ratio is still against MuJoCo's raw step, the physical limit of the cheaper engine)")
+          " trackers the ratio is still against MuJoCo's raw step, the physical limit of the cheaper engine;\n"
+          " controller s: the part of the wall time spent computing torques)")
+    for name, (seconds, frames) in retarget_time.items():
+        print(f"retargeting SMPL -> {name} (keypoint IK): {frames / max(seconds, 1e-9):.0f} frames/s "
+              f"({frames} frames in {seconds:.1f} s)")
+
+    if args.pool:
+        _pool_table([m for m, label in clips if not any(a in label for a in ACROBATIC)][: args.pool],
+                    args.trackers.split(",")[0])
 
     if args.implausible:
         emb = reg.create("embodiment", "smpl", {})
