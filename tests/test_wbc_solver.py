@@ -113,3 +113,26 @@ def test_torque_limit_passes_keep_the_torques_applicable():
         sat[passes] = np.asarray(r.diagnostics["torque_saturation"])[1:]
     assert sat[0].max() > 1.05
     assert sat[3].max() < 1.02
+
+
+def test_reference_angular_momentum_is_mujocos_own():
+    """The balance reference's angular momentum (about the CoM) equals what ``mj_forward`` and ``mj_subtreeVel`` give
+    at the same reference state; it was all zeros while the bodies' velocities were not computed."""
+    import mujoco
+
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.trackers.mujoco_wbc import WBCParams, _Episode, prepare_model
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    clip = next(m for m in load_default("test") if "walk-left" in m.name).slice(0, 20)
+    params = WBCParams()
+    model, _, _ = prepare_model(emb, params)
+    ep = _Episode(emb, model, clip, None, params)
+    _, ang = ep._reference_centroidal()
+    data = mujoco.MjData(model)
+    for f in (3, 12):
+        data.qpos[:], data.qvel[:] = ep.ref.qpos[f], ep.ref.qvel[f]
+        mujoco.mj_forward(model, data)
+        mujoco.mj_subtreeVel(model, data)  # computed on request only
+        np.testing.assert_allclose(ang[f], data.subtree_angmom[1], atol=1e-9)
+    assert np.abs(ang).max() > 0.5  # a walking body swings its arms and legs

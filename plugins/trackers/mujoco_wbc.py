@@ -251,6 +251,7 @@ class _Episode:
             data.qvel[:] = self.ref.qvel[t]
             self.mj.mj_kinematics(self.model, data)
             self.mj.mj_comPos(self.model, data)
+            self.mj.mj_comVel(self.model, data)  # subtree_angmom needs the bodies' velocities
             self.mj.mj_subtreeVel(self.model, data)
             com[t] = data.subtree_com[1]
             ang[t] = data.subtree_angmom[1]
