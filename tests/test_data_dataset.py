@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from physmodpo_core.data.captions import CONTENT_PHRASES, make_captions
+from physmodpo_core.data.captions import make_captions
 from physmodpo_core.data.dataset import dataset_info, load_motions, save_motions
 from physmodpo_core.data.splits import assign_splits
 from physmodpo_core.rotations import axis_angle_to_quat

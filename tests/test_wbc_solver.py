@@ -78,8 +78,6 @@ def test_schur_solve_matches_the_kkt_solve_on_a_tracked_clip():
 def test_landing_feet_support_the_body():
     """A running clip's landing foot reaches the floor while the capture still moves it (over 0.6 m/s):
     with ``landing_height`` it is planted from those frames on."""
-    import mujoco  # noqa: F401
-
     from physmodpo_core.data.dataset import load_default
     from physmodpo_plugins.trackers.mujoco_wbc import WBCParams, _Episode, prepare_model
 

@@ -138,7 +138,6 @@ def read_deepmimic(path: str | Path) -> tuple[list[str], np.ndarray, float]:
     if abs(fps - round(fps)) < 0.01 * fps:
         fps = float(round(fps))
     offs = humanoid3d_offsets()
-    n = data.shape[0]
     glob = {"root": quat_to_matrix(data[:, 4:8])}
     pos = {"root": data[:, 1:4]}
     col = 8

@@ -84,7 +84,7 @@ def build_urdf(model: BodyModel, *, damping: bool = False) -> str:
     """
     inertials = model.inertials()
     rgba = fmt(model.rgba)
-    out = [f'<?xml version="1.0"?>', f'<robot name={quoteattr(model.name)}>',
+    out = ['<?xml version="1.0"?>', f'<robot name={quoteattr(model.name)}>',
            f'  <material name="skin"><color rgba="{rgba}"/></material>']
 
     def link_xml(name: str, mass: float, com, moments, axes, geoms) -> None:

@@ -51,7 +51,7 @@ from torch.nn import functional as F
 
 from physmodpo_core.checkpoint import read_checkpoint, save_checkpoint  # noqa: F401 (re-exported)
 from physmodpo_core.representation import FEATURE_DIM, Normalizer, decode, encode, positions_t
-from physmodpo_core.types import CANONICAL_FPS, Motion, MotionError
+from physmodpo_core.types import CANONICAL_FPS, Motion
 
 __all__ = ["CausalTAE", "TAE", "DOWN", "LATENT_DIM", "FORMAT", "default_tae_path", "load_tae", "train_tae",
            "evaluate_tae", "canonical_features", "save_checkpoint", "read_checkpoint"]
