@@ -76,3 +76,21 @@ def test_reuse_keeps_a_predicted_plan_without_new_rollouts(smpl):
     assert b.info["lookahead_rollouts"] < 0.6 * a.info["lookahead_rollouts"]
     err = [float(np.mean(r.diagnostics["body_pos_error"])) for r in (a, b)]
     assert err[1] < err[0] + 0.01
+
+
+def test_pruned_rollouts_choose_the_same_plans(smpl, walk, monkeypatch):
+    """A candidate whose costs so far already exceed the best plan's over the whole horizon is
+    stopped early; the plans chosen, and so the tracked motion, are those of full rollouts."""
+    from physmodpo_plugins.trackers import mujoco_wbc
+
+    params = {"lookahead_samples": 6, "lookahead_horizon": 0.4}
+    short = walk.slice(0, 24)
+    pruned = _track(params, short, smpl)
+    assert pruned.info["lookahead_pruned_steps"] > 0
+    full_cost = mujoco_wbc._Lookahead.cost
+    monkeypatch.setattr(mujoco_wbc._Lookahead, "cost", lambda self, data, t0, shift, bound=np.inf:
+                        full_cost(self, data, t0, shift))
+    full = _track(params, short, smpl)
+    assert full.info["lookahead_pruned_steps"] == 0
+    np.testing.assert_array_equal(pruned.motion.root_pos, full.motion.root_pos)
+    assert pruned.info["lookahead_rollouts"] == full.info["lookahead_rollouts"]

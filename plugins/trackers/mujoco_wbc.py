@@ -569,20 +569,27 @@ class _Lookahead:
         self.n_sub = p.physics_hz // p.control_hz
         self.interval = 1.0 / p.control_hz
         self.steps = max(int(round(p.lookahead_horizon * p.control_hz)), 1)
-        self.rollouts, self.seconds, self.reused = 0, 0.0, 0
+        self.rollouts, self.seconds, self.reused, self.pruned_steps = 0, 0.0, 0, 0
         self.kept = None  # (time, plan, per-step costs) of the rollout that chose the plan in use
         self.last_steps: list[float] = []
 
-    def cost(self, data, t0: float, shift: np.ndarray) -> float:
+    def cost(self, data, t0: float, shift: np.ndarray, bound: float = np.inf) -> float:
         """Mean body error over the horizon (per control step; in masked mode the controlled targets'
         error plus a tenth of it), plus 1 m for every step after a fall. The per-step costs of the
-        last rollout stay in :attr:`last_steps` (a fall fills the lost steps with 1 m)."""
+        last rollout stay in :attr:`last_steps` (a fall fills the lost steps with 1 m).
+
+        A rollout stops early, returning ``inf``, once its costs so far already exceed ``bound``
+        over the whole horizon: errors are never negative, so its final cost could only be higher
+        (the plan chosen is the same as without the bound; only fewer steps are simulated).
+        """
         import mujoco
 
         ep, d = self.ep, self.scratch
         mujoco.mj_copyData(d, self.model, data)
         steps = []
+        total = 0.0
         limit = 0.8 * self.p.max_error
+        stop = bound * self.steps * (1.0 + 1e-9)  # a margin over rounding: never prunes the best plan
         for s in range(self.steps):
             t = t0 + s * self.interval
             f = int(round(t * ep.motion.fps))
@@ -594,9 +601,16 @@ class _Lookahead:
             err = ep.body_error(d, f)
             if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
                 steps += [1.0] * (self.steps - s)  # diverged, lost or tipped over
+                total += 1.0 * (self.steps - s)
                 break
             # masked mode: the controlled targets are what is tracked; the posture only loosely
-            steps.append(ep.control_error(d, t) + 0.1 * err if self.p.masked else err)
+            c = ep.control_error(d, t) + 0.1 * err if self.p.masked else err
+            steps.append(c)
+            total += c
+            if total > stop:  # the final cost (total / steps, or / fewer steps at the clip's end) > bound
+                self.last_steps = steps
+                self.pruned_steps += self.steps - s - 1
+                return np.inf
             tau, qacc, _ = self.tr._control(ep, d, t, shift)
             self.plant.advance(d, ep, tau, qacc, self.n_sub)
         self.last_steps = steps
@@ -629,7 +643,7 @@ class _Lookahead:
             while len(cands) < n:
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
             for c in cands[1:]:
-                costs.append(self.cost(data, t, c))
+                costs.append(self.cost(data, t, c, bound=min(costs)))
                 steps.append(self.last_steps)
         else:
             cands = cands[:1]
@@ -734,6 +748,7 @@ class MujocoWBC:
                      "control_steps": step, "reference_limit_clipped": ep.ref.limit_clipped})
         if planner is not None:
             info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds,
+                         "lookahead_pruned_steps": planner.pruned_steps,
                          "lookahead_reused": planner.reused})
         return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
 
