@@ -134,3 +134,36 @@ def test_reference_angular_momentum_is_mujocos_own():
         mujoco.mj_subtreeVel(model, data)  # computed on request only
         np.testing.assert_allclose(ang[f], data.subtree_angmom[1], atol=1e-9)
     assert np.abs(ang).max() > 0.5  # a walking body swings its arms and legs
+
+
+def test_swing_foot_targets_clear_the_floor():
+    """A captured walk drags its swing feet through the floor on some frames; the Cartesian targets of
+    swinging feet are raised to ``swing_clearance`` there, and planted feet are left as they are."""
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.trackers.mujoco_wbc import WBCParams, _Episode, prepare_model
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    clip = next(m for m in load_default("test") if m.name.startswith("dataset-1_walk_sad_002")).slice(0, 60)
+    with pytest.raises(ValueError, match="swing_clearance"):
+        WBCParams(swing_clearance=-0.01)
+    eps = {}
+    for clearance in (0.0, 0.005):
+        params = WBCParams(swing_clearance=clearance)
+        model, _, _ = prepare_model(emb, params)
+        eps[clearance] = _Episode(emb, model, clip, None, params)
+    raw, lifted = eps[0.0], eps[0.005]
+    dragged = 0
+    for k, j in enumerate(raw.foot_joint):
+        captured = raw.target.positions[:, j]
+        np.testing.assert_array_equal(raw._swing_target(k, 0.0), captured)
+        target = lifted._swing_target(k, 0.005)
+        low = lifted._sole_z(lifted.target, k).min(-1)
+        swing = ~lifted.ref_contact[:, k]
+        np.testing.assert_array_equal(target[~swing], captured[~swing])
+        np.testing.assert_array_equal(target[:, :2], captured[:, :2])
+        raised = low + (target - captured)[:, 2]  # the lowest sole corner at the target
+        grazing = swing & (low < 0.005)
+        np.testing.assert_allclose(raised[grazing], 0.005, atol=1e-12)
+        np.testing.assert_array_equal(raised[swing & ~grazing], low[swing & ~grazing])
+        dragged += int((low[swing] < 0).sum())
+    assert dragged > 10  # the clip does drag its feet: the test compares something

@@ -62,6 +62,7 @@ class WBCParams:
     sole_contacts: bool = True  #: push on the sole corners the reference has down (else on MuJoCo's contact points)
     sole_tolerance: float = 0.015  #: a planted foot's sole corner is down when within this of its lowest corner, m
     touch_distance: float = 0.01  #: a foot counts as touching when a sole corner is this close to the floor, m
+    swing_clearance: float = 0.005  #: swing-foot targets keep their soles this far above the floor, m (0 = as captured)
     max_error: float = 0.5  #: episode ends when the mean body error exceeds this, m
     balance: bool = True  #: contact forces from the centre-of-mass balance law (else from the root PD)
     com_freq: float = 6.0  #: centre-of-mass feedback natural frequency, rad/s
@@ -87,6 +88,8 @@ class WBCParams:
             raise ValueError("physics_hz must be a positive multiple of control_hz")
         if self.max_error <= 0 or self.mu <= 0:
             raise ValueError("max_error and mu must be positive")
+        if self.swing_clearance < 0:
+            raise ValueError("swing_clearance must be >= 0")
         if self.lookahead_samples < 0 or self.lookahead_horizon <= 0 or self.lookahead_every <= 0:
             raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
 
@@ -220,7 +223,8 @@ class _Episode:
             self.ref_contact = foot_contacts_from_reference(np.where(self.ref_contact, low, np.inf), speeds,
                                                             params.release_height, np.inf)
         self.sole_down = self._sole_down(params.sole_tolerance)
-        self.foot_ref = [ReferenceBodies(self.target.positions[:, j], reference.fps) for j in self.foot_joint]
+        self.foot_ref = [ReferenceBodies(self._swing_target(k, params.swing_clearance), reference.fps)
+                         for k in range(len(self.foot_joint))]
         self.foot_rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
         self.foot_omega = [_angular_velocity(r, reference.fps) for r in self.foot_rot]
         self.com_ref = self.angmom_ref = None
@@ -256,6 +260,21 @@ class _Episode:
             com[t] = data.subtree_com[1]
             ang[t] = data.subtree_angmom[1]
         return com, ang
+
+    def _swing_target(self, k: int, clearance: float) -> np.ndarray:
+        """(T, 3) Cartesian target of foot body k: the cleaned reference's, raised on the frames the
+        foot swings so that its lowest sole corner is at least ``clearance`` above the floor.
+
+        Captured swing feet often graze the floor (a toe dragged or put down while it still moves:
+        20 to 37% of the swing frames of the walking test clips sit below it, by up to 4 cm).
+        Followed as they are, the simulated foot catches on the floor with a force the controller
+        did not plan for, and the body trips.
+        """
+        pos = self.target.positions[:, self.foot_joint[k]].copy()
+        if clearance > 0:
+            low = self._sole_z(self.target, k).min(-1)
+            pos[:, 2] += np.where(self.ref_contact[:, k], 0.0, np.maximum(clearance - low, 0.0))
+        return pos
 
     def _sole_z(self, motion, k: int) -> np.ndarray:
         """(T, P) heights of foot k's sole corners in ``motion``."""
