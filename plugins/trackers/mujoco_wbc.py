@@ -620,7 +620,6 @@ class _Lookahead:
             err = ep.body_error(d, f)
             if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
                 steps += [1.0] * (self.steps - s)  # diverged, lost or tipped over
-                total += 1.0 * (self.steps - s)
                 break
             # masked mode: the controlled targets are what is tracked; the posture only loosely
             c = ep.control_error(d, t) + 0.1 * err if self.p.masked else err
