@@ -555,8 +555,12 @@ class WholeBodyController:
         Jc[:, 0] = jp[:, 0] + r2 * jr[:, 1] - r1 * jr[:, 2]
         Jc[:, 1] = jp[:, 1] - r2 * jr[:, 0] + r0 * jr[:, 2]
         Jc[:, 2] = jp[:, 2] + r1 * jr[:, 0] - r0 * jr[:, 1]
-        # ap + ar x r + w x (w x r)
-        bias = ap + np.cross(ar, r) + w * np.sum(w * r, axis=1, keepdims=True) - r * np.sum(w * w, axis=1, keepdims=True)
+        # ap + ar x r + w x (w x r); the cross product written out (np.cross costs more than the rest here)
+        arr = np.empty_like(r)
+        arr[:, 0] = ar[:, 1] * r[:, 2] - ar[:, 2] * r[:, 1]
+        arr[:, 1] = ar[:, 2] * r[:, 0] - ar[:, 0] * r[:, 2]
+        arr[:, 2] = ar[:, 0] * r[:, 1] - ar[:, 1] * r[:, 0]
+        bias = ap + arr + w * np.sum(w * r, axis=1, keepdims=True) - r * np.sum(w * w, axis=1, keepdims=True)
         Jc = Jc.reshape(3 * n, nv)
         rhs = -bias.reshape(-1) - self.g.contact_damping * (Jc @ v)
         for i, c in enumerate(contacts):
