@@ -30,15 +30,32 @@ __all__ = ["Reference", "foot_contacts_from_reference", "FailureMonitor", "assem
            "body_position_error", "gaussian_smooth"]
 
 
-def gaussian_smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
-    """Gaussian smoothing along axis 0 with edge replication (no-op for sigma <= 0)."""
+def gaussian_smooth(x: np.ndarray, sigma_frames: float, edge: str = "replicate") -> np.ndarray:
+    """Gaussian smoothing along axis 0 (no-op for sigma <= 0).
+
+    ``edge`` says how the ends are padded: ``"replicate"`` repeats the end frames, which pulls a
+    moving signal's ends towards its interior (a body running at 3 m/s starts about 5 cm ahead of
+    where it is with 2 frames of smoothing); ``"linear"`` reflects the signal through its end
+    values (``2 x[0] - x[k]``), which keeps a steady motion's ends and velocities unbiased.
+    """
+    if edge not in ("replicate", "linear"):
+        raise ValueError(f"edge must be 'replicate' or 'linear', got {edge!r}")
     if sigma_frames <= 0 or x.shape[0] < 3:
         return np.array(x, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
     r = int(np.ceil(3 * sigma_frames))
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_frames) ** 2)
     k /= k.sum()
-    pad = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)])
-    out = np.zeros_like(x, dtype=np.float64)
+    if edge == "linear":
+        m = min(r, x.shape[0] - 1)
+        head = 2 * x[:1] - x[m:0:-1]
+        tail = 2 * x[-1:] - x[-2:-m - 2:-1]
+        head = np.concatenate([np.repeat(head[:1], r - m, 0), head])
+        tail = np.concatenate([tail, np.repeat(tail[-1:], r - m, 0)])
+    else:
+        head, tail = np.repeat(x[:1], r, 0), np.repeat(x[-1:], r, 0)
+    pad = np.concatenate([head, x, tail])
+    out = np.zeros_like(x)
     for i, w in enumerate(k):
         out += w * pad[i:i + x.shape[0]]
     return out
@@ -55,7 +72,8 @@ class Reference:
         limit_margin: radians kept inside each joint range.
     """
 
-    def __init__(self, embodiment, model, motion: Motion, smooth_s: float = 0.04, limit_margin: float = 0.02):
+    def __init__(self, embodiment, model, motion: Motion, smooth_s: float = 0.04, limit_margin: float = 0.02,
+                 edge: str = "replicate"):
         import mujoco
 
         self.motion = motion
@@ -73,9 +91,9 @@ class Reference:
         for t in range(1, len(quat)):  # sign continuity before averaging
             if np.dot(quat[t], quat[t - 1]) < 0:
                 quat[t] = -quat[t]
-        q[:, :3] = gaussian_smooth(q[:, :3], sig)
-        q[:, 3:7] = quat_normalize(gaussian_smooth(quat, sig))
-        q[:, 7:] = gaussian_smooth(q[:, 7:], sig)
+        q[:, :3] = gaussian_smooth(q[:, :3], sig, edge)
+        q[:, 3:7] = quat_normalize(gaussian_smooth(quat, sig, edge))
+        q[:, 7:] = gaussian_smooth(q[:, 7:], sig, edge)
         n, nv = q.shape[0], model.nv
         v = np.zeros((n, nv))
         dt = 1.0 / self.fps

@@ -167,3 +167,33 @@ def test_swing_foot_targets_clear_the_floor():
         np.testing.assert_array_equal(raised[swing & ~grazing], low[swing & ~grazing])
         dragged += int((low[swing] < 0).sum())
     assert dragged > 10  # the clip does drag its feet: the test compares something
+
+
+def test_linear_edges_keep_a_moving_body_unbiased_at_the_clip_ends():
+    """Smoothing with replicated end frames starts a running body's centre-of-mass reference
+    centimetres ahead of the state the episode starts in; reflecting through the end values keeps
+    a line a line and starts the reference where the body is."""
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_core.tracking import gaussian_smooth
+    from physmodpo_plugins.trackers.mujoco_wbc import WBCParams, _Episode, prepare_model
+
+    line = np.c_[np.linspace(0.0, 2.0, 20), np.full(20, 0.9)]
+    np.testing.assert_allclose(gaussian_smooth(line, 2.0, "linear"), line, atol=1e-12)
+    assert abs(gaussian_smooth(line, 2.0)[0, 0]) > 0.05  # replicated ends pull the start forward
+    noisy = np.random.default_rng(0).normal(size=(40, 2))
+    np.testing.assert_array_equal(gaussian_smooth(noisy, 1.5, "linear")[5:-5], gaussian_smooth(noisy, 1.5)[5:-5])
+    with pytest.raises(ValueError, match="edge"):
+        gaussian_smooth(line, 1.0, "mirror")
+    with pytest.raises(ValueError, match="smooth_edge"):
+        WBCParams(smooth_edge="mirror")
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    clip = next(m for m in load_default("test") if "_run_" in m.name).slice(0, 30)
+    start = {}
+    for edge in ("replicate", "linear"):
+        params = WBCParams(smooth_edge=edge)
+        model, _, _ = prepare_model(emb, params)
+        ep = _Episode(emb, model, clip, None, params)
+        com, _ = ep._reference_centroidal()  # unsmoothed, at the episode's own states
+        start[edge] = np.linalg.norm(ep.com_ref.at(0.0)[0] - com[0])
+    assert start["linear"] < 0.01 < start["replicate"]

@@ -81,10 +81,10 @@ class WBCGains:
 class ReferenceBodies:
     """Reference positions, velocities and accelerations of chosen bodies, from the reference's FK."""
 
-    def __init__(self, positions: np.ndarray, fps: float, smooth_frames: float = 1.2):
+    def __init__(self, positions: np.ndarray, fps: float, smooth_frames: float = 1.2, edge: str = "replicate"):
         from physmodpo_core.tracking import gaussian_smooth
 
-        p = gaussian_smooth(np.asarray(positions, dtype=np.float64), smooth_frames)
+        p = gaussian_smooth(np.asarray(positions, dtype=np.float64), smooth_frames, edge)
         self.fps = fps
         self.pos = p
         self.vel = np.gradient(p, axis=0) * fps if len(p) > 1 else np.zeros_like(p)

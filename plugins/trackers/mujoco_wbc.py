@@ -41,6 +41,7 @@ class WBCParams:
     physics_hz: int = 480  #: simulation rate
     control_hz: int = 60  #: controller rate; physics_hz must be a multiple of it
     smooth_s: float = 0.03  #: reference smoothing (std) of the tracked positions, seconds
+    smooth_edge: str = "linear"  #: ... its padding at the clip ends: "linear" (unbiased for a moving body) or "replicate"
     root_freq: float = 8.0  #: root feedback natural frequency, rad/s
     joint_freq: float = 12.0
     foot_freq: float = 10.0
@@ -65,6 +66,7 @@ class WBCParams:
     swing_clearance: float = 0.005  #: swing-foot targets keep their soles this far above the floor, m (0 = as captured)
     max_error: float = 0.5  #: episode ends when the mean body error exceeds this, m
     balance: bool = True  #: contact forces from the centre-of-mass balance law (else from the root PD)
+    com_smooth_frames: float = 2.0  #: smoothing (std, frames) of the reference's centre of mass and angular momentum
     com_freq: float = 6.0  #: centre-of-mass feedback natural frequency, rad/s
     joint_qp: bool = True  #: contact forces and accelerations in one QP (else forces first from the balance law)
     w_com: float = 100.0  #: joint QP: weight of the centre-of-mass acceleration task
@@ -90,6 +92,8 @@ class WBCParams:
             raise ValueError("max_error and mu must be positive")
         if self.swing_clearance < 0:
             raise ValueError("swing_clearance must be >= 0")
+        if self.smooth_edge not in ("linear", "replicate"):
+            raise ValueError(f"smooth_edge must be 'linear' or 'replicate', got {self.smooth_edge!r}")
         if self.lookahead_samples < 0 or self.lookahead_horizon <= 0 or self.lookahead_every <= 0:
             raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
 
@@ -215,7 +219,7 @@ class _Episode:
         # the cleaned target: planted feet put exactly on the floor frame by frame
         self.target = reference.replace(root_pos=reference.root_pos + np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
-        self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s)
+        self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s, edge=params.smooth_edge)
         if params.release_height > 0:
             # a foot the reference lifts (flat, without a speed yet) is released once it has risen
             # off the cleaned floor: held down, it would fight the reference's knee and hip
@@ -223,15 +227,18 @@ class _Episode:
             self.ref_contact = foot_contacts_from_reference(np.where(self.ref_contact, low, np.inf), speeds,
                                                             params.release_height, np.inf)
         self.sole_down = self._sole_down(params.sole_tolerance)
-        self.foot_ref = [ReferenceBodies(self._swing_target(k, params.swing_clearance), reference.fps)
+        self.foot_ref = [ReferenceBodies(self._swing_target(k, params.swing_clearance), reference.fps,
+                                         edge=params.smooth_edge)
                          for k in range(len(self.foot_joint))]
         self.foot_rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
         self.foot_omega = [_angular_velocity(r, reference.fps) for r in self.foot_rot]
         self.com_ref = self.angmom_ref = None
         if params.balance:
             com, ang = self._reference_centroidal()
-            self.com_ref = ReferenceBodies(com, reference.fps, smooth_frames=2.0)
-            self.angmom_ref = ReferenceBodies(ang, reference.fps, smooth_frames=2.0)
+            self.com_ref = ReferenceBodies(com, reference.fps, smooth_frames=params.com_smooth_frames,
+                                           edge=params.smooth_edge)
+            self.angmom_ref = ReferenceBodies(ang, reference.fps, smooth_frames=params.com_smooth_frames,
+                                              edge=params.smooth_edge)
         self.monitor = FailureMonitor(max_error=params.max_error)
         self.floor_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == 0}
         self.floor_mask = np.asarray(model.geom_bodyid) == 0
