@@ -82,6 +82,8 @@ class WBCParams:
     lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
     lookahead_tolerance: float = 0.05  #: ... keep the previous plan unsampled while its rollout costs less, m
     lookahead_reuse: float = 0.0  #: ... no new rollout while the kept plan's rollout predicts that for this long, s (0 = off)
+    pb_motor_share: float = 0.05  #: PyBullet: share of each torque limit for a velocity motor holding the predicted joint velocity between control steps (0 = torque only)
+    pb_solver_iterations: int = 10  #: PyBullet: constraint solver iterations per step
     masked: bool = False  #: follow only the condition's controlled targets
     posture_weight: float = 0.1  #: masked mode: weight of the reference posture relative to w_joint
 
@@ -92,6 +94,8 @@ class WBCParams:
             raise ValueError("max_error and mu must be positive")
         if self.swing_clearance < 0:
             raise ValueError("swing_clearance must be >= 0")
+        if not 0.0 <= self.pb_motor_share < 1.0 or self.pb_solver_iterations < 1:
+            raise ValueError("pb_motor_share must be in [0, 1) and pb_solver_iterations >= 1")
         if self.smooth_edge not in ("linear", "replicate"):
             raise ValueError(f"smooth_edge must be 'linear' or 'replicate', got {self.smooth_edge!r}")
         if self.lookahead_samples < 0 or self.lookahead_horizon <= 0 or self.lookahead_every <= 0:

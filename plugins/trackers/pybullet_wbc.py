@@ -7,10 +7,18 @@ PyBullet's state at every control step, so a spec swaps the simulator and nothin
 (same params, same controller, same failure checks).
 
 PyBullet has no implicit joint damping, and explicit damping on top of the controller made
-the light links of the URDF (1 g between a joint's three hinges) unstable, so between
-control steps the torque is simply held; without MuJoCo's low-level joint PD in between, the
-controller runs at least at :data:`MIN_CONTROL_HZ` here (held for 1/60 s the body falls on
-clips MuJoCo tracks). The rate used is in each result's ``info["control_hz"]``.
+the light links of the URDF (1 g between a joint's three hinges) unstable. Between control
+steps each joint therefore gets the controller's torque (within ``1 - pb_motor_share`` of its
+limit) plus a PyBullet velocity motor towards the joint velocity the controller predicted,
+whose force is capped at ``pb_motor_share`` of the limit: a bounded damper that the
+constraint solver applies implicitly, the counterpart of MuJoCo's implicit low-level PD, and
+with it the total stays within the torque limit. (Only bodies built from such compound joints,
+the SMPL humanoid, get the motors: the robots' single hinges track better without them.)
+With the torque held alone the toes and
+ankles (0.2 to 1.4 kg) rang up to PyBullet's 100 rad/s cap within a few steps on about half
+of the standing clips (any deep self-intersection of the start pose did it at once).
+The controller runs at least at :data:`MIN_CONTROL_HZ` here (held for 1/60 s the body falls
+on clips MuJoCo tracks). The rate used is in each result's ``info["control_hz"]``.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ __all__ = ["PyBulletWBC"]
 class _PyBulletPlant:
     """PyBullet as the plant; MuJoCo data as the controller's synchronised view of it."""
 
-    def __init__(self, embodiment, model, physics_hz: int):
+    def __init__(self, embodiment, model, physics_hz: int, motor_share: float = 0.05, solver_iterations: int = 10):
         import pybullet as p
 
         self.p = p
@@ -38,8 +46,16 @@ class _PyBulletPlant:
         self.body = embodiment.load_pybullet(self.client)
         p.setTimeStep(1.0 / physics_hz, physicsClientId=self.client)
         p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), physicsClientId=self.client)
         self.joints = list(embodiment.pybullet_joint_indices(self.client, self.body))
         self.tau_max = np.asarray(embodiment.torque_limits, dtype=np.float64)
+        # the motors go on every joint of a body built from compound joints (a light link between
+        # the hinges); the robots' single hinges track better without them (G1: 0.50 against 0.36
+        # reactive success on the test clips; H1: 0.39 against 0.32)
+        masses = np.array([p.getDynamicsInfo(self.body, j, physicsClientId=self.client)[0] for j in self.joints])
+        self.motor_share = motor_share if bool((masses < LIGHT_LINK_MASS).any()) else 0.0
+        self.motor_force = (self.motor_share * self.tau_max).tolist()
+        self.tau_cap = (1.0 - self.motor_share) * self.tau_max
 
     def reset(self, data, qpos, qvel) -> None:
         self.emb.pybullet_set_qpos(self.client, self.body, qpos, qvel)
@@ -51,8 +67,16 @@ class _PyBulletPlant:
 
     def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
         p = self.p
-        force = np.clip(tau, -self.tau_max, self.tau_max).tolist()
-        for _ in range(n_sub):  # applied torques are cleared by every step: send them again
+        force = np.clip(tau, -self.tau_cap, self.tau_cap).tolist()
+        d = ep.ctrl.act_dof
+        h = self.model.opt.timestep
+        # the joint velocities the controller predicts at the end of each physics step
+        v_pred = data.qvel[d] + qacc[d] * (h * np.arange(1, n_sub + 1))[:, None]
+        for k in range(n_sub):  # applied torques are cleared by every step: send them again
+            if self.motor_share > 0:
+                p.setJointMotorControlArray(self.body, self.joints, p.VELOCITY_CONTROL,
+                                            targetVelocities=v_pred[k].tolist(), forces=self.motor_force,
+                                            physicsClientId=self.client)
             p.setJointMotorControlArray(self.body, self.joints, p.TORQUE_CONTROL, forces=force,
                                         physicsClientId=self.client)
             p.stepSimulation(physicsClientId=self.client)
@@ -61,6 +85,9 @@ class _PyBulletPlant:
         if self.p.isConnected(self.client):
             self.p.disconnect(self.client)
 
+
+#: a PyBullet link lighter than this (kg) sits between the hinges of a compound joint
+LIGHT_LINK_MASS = 0.05
 
 #: the lowest controller rate in PyBullet (see the module docstring)
 MIN_CONTROL_HZ = 120
@@ -88,7 +115,8 @@ class PyBulletWBC(MujocoWBC):
         return model, kp, kd
 
     def _plant(self, embodiment, model, kp, kd):
-        return _PyBulletPlant(embodiment, model, self.params.physics_hz)
+        return _PyBulletPlant(embodiment, model, self.params.physics_hz, self.params.pb_motor_share,
+                              self.params.pb_solver_iterations)
 
 
 @hookimpl

@@ -1,0 +1,52 @@
+"""The PyBullet plant of ``pybullet-wbc``: bounded velocity motors on the compound-joint SMPL body."""
+
+import numpy as np
+import pytest
+
+from physmodpo_core import get_registry
+
+
+def _plant(emb_name, **params):
+    from physmodpo_plugins.trackers.mujoco_wbc import WBCParams
+    from physmodpo_plugins.trackers.pybullet_wbc import PyBulletWBC, _PyBulletPlant
+
+    reg = get_registry()
+    emb = reg.create("embodiment", emb_name, {})
+    p = WBCParams(**params)
+    model, _, _ = PyBulletWBC(p)._model(emb)
+    return _PyBulletPlant(emb, model, p.physics_hz, p.pb_motor_share, p.pb_solver_iterations)
+
+
+def test_motor_share_keeps_the_total_torque_within_the_limits():
+    """The motor's force cap and the controller's torque cap add up to the embodiment's torque limit;
+    only the SMPL body (1 g links between the hinges of its compound joints) gets motors."""
+    with pytest.raises(ValueError, match="pb_motor_share"):
+        _plant("smpl", pb_motor_share=1.0)
+    smpl = _plant("smpl")
+    try:
+        assert smpl.motor_share == 0.05
+        np.testing.assert_allclose(np.asarray(smpl.motor_force) + smpl.tau_cap, smpl.tau_max)
+    finally:
+        smpl.close()
+    g1 = _plant("unitree-g1")
+    try:
+        assert g1.motor_share == 0.0
+        np.testing.assert_array_equal(g1.tau_cap, g1.tau_max)
+    finally:
+        g1.close()
+
+
+def test_standing_clip_that_rang_up_with_the_torque_held_alone():
+    """guide_feminine_001 starts with the legs' capsules deep in each other: with the torque held alone
+    between control steps PyBullet's contact impulses spun the toes to its 100 rad/s cap and the body
+    fell within a few frames; with the motors it stands and tracks the first second."""
+    from physmodpo_core.data.dataset import load_default
+
+    clip = next(m for m in load_default("test") if m.name.startswith("dataset-1_guide_feminine_001")).slice(0, 30)
+    emb = get_registry().create("embodiment", "smpl", {})
+    held = get_registry().create("tracker", "pybullet-wbc", {"pb_motor_share": 0.0, "pb_solver_iterations": 50})
+    r = held.track(clip, emb)
+    assert not r.success and r.failure_frame < 10
+    r = get_registry().create("tracker", "pybullet-wbc", {}).track(clip, emb)
+    assert r.success, r.failure_reason
+    assert np.mean(r.diagnostics["body_pos_error"]) < 0.05
