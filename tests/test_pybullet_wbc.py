@@ -50,3 +50,17 @@ def test_standing_clip_that_rang_up_with_the_torque_held_alone():
     r = get_registry().create("tracker", "pybullet-wbc", {}).track(clip, emb)
     assert r.success, r.failure_reason
     assert np.mean(r.diagnostics["body_pos_error"]) < 0.05
+
+
+def test_lookahead_rolls_out_in_the_embodiments_own_mujoco_model():
+    """The controller's view of PyBullet has no armature (PyBullet's URDF bodies have none); the
+    lookahead's rollouts keep the embodiment's MuJoCo model, where the low-level PD is stable."""
+    from physmodpo_plugins.trackers.pybullet_wbc import PyBulletWBC
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    tr = PyBulletWBC()
+    synced, _, _ = tr._model(emb)
+    rollout = tr._rollout_model(emb, synced)
+    assert rollout is not synced and rollout is tr._rollout_model(emb, synced)
+    assert np.all(synced.dof_armature == 0) and np.all(rollout.dof_armature[6:] > 0)
+    assert rollout.opt.timestep == synced.opt.timestep and rollout.nv == synced.nv

@@ -722,6 +722,10 @@ class MujocoWBC:
     def _plant(self, embodiment, model, kp, kd):
         return _MujocoPlant(model, kp, kd)
 
+    def _rollout_model(self, embodiment, model):
+        """The MuJoCo model the lookahead rolls its candidate plans out in (here the plant's own)."""
+        return model
+
     def _track(self, reference, embodiment, condition, info, t0):
         import mujoco
 
@@ -731,7 +735,7 @@ class MujocoWBC:
         ep = _Episode(embodiment, model, reference, condition, self.params)
         data = mujoco.MjData(model)  # the controller's view of the body (the plant itself in MuJoCo)
         plant = self._plant(embodiment, model, kp, kd)
-        planner = _Lookahead(self, ep, model, kp, kd, int(info.get("seed", 0))) \
+        planner = _Lookahead(self, ep, self._rollout_model(embodiment, model), kp, kd, int(info.get("seed", 0))) \
             if self.params.lookahead_samples > 0 else None
         try:
             q0, v0, _ = ep.ref.at(0.0)

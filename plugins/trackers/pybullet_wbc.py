@@ -29,7 +29,7 @@ import numpy as np
 
 from physmodpo_core import hookimpl
 
-from .mujoco_wbc import MujocoWBC, WBCParams, _masked
+from .mujoco_wbc import MujocoWBC, WBCParams, _masked, prepare_model
 
 __all__ = ["PyBulletWBC"]
 
@@ -100,6 +100,7 @@ class PyBulletWBC(MujocoWBC):
 
     def __init__(self, params: WBCParams | None = None, name: str = "pybullet-wbc"):
         super().__init__(params, name)
+        self._rollout_models: dict[int, tuple] = {}
         p = self.params
         if p.control_hz < MIN_CONTROL_HZ:
             rate = MIN_CONTROL_HZ if p.physics_hz % MIN_CONTROL_HZ == 0 else p.physics_hz
@@ -113,6 +114,15 @@ class PyBulletWBC(MujocoWBC):
         model.dof_damping[:] = 0.0
         model.dof_frictionloss[:] = 0.0
         return model, kp, kd
+
+    def _rollout_model(self, embodiment, model):
+        """The lookahead's rollouts keep the embodiment's own MuJoCo model (its armature included):
+        without armature, MuJoCo's stiff low-level PD on the light SMPL links diverged within 0.1 s
+        of a rollout, and every plan looked like a fall."""
+        key = id(embodiment)
+        if key not in self._rollout_models:
+            self._rollout_models[key] = (embodiment, prepare_model(embodiment, self.params)[0])
+        return self._rollout_models[key][1]
 
     def _plant(self, embodiment, model, kp, kd):
         return _PyBulletPlant(embodiment, model, self.params.physics_hz, self.params.pb_motor_share,
