@@ -13,11 +13,10 @@ limit) plus a PyBullet velocity motor towards the joint velocity the controller 
 whose force is capped at ``pb_motor_share`` of the limit: a bounded damper that the
 constraint solver applies implicitly, the counterpart of MuJoCo's implicit low-level PD, and
 with it the total stays within the torque limit. (Only bodies built from such compound joints,
-the SMPL humanoid, get the motors: the robots' single hinges track better without them.)
-With the torque held alone the toes and
-ankles (0.2 to 1.4 kg) rang up to PyBullet's 100 rad/s cap within a few steps on about half
-of the standing clips (any deep self-intersection of the start pose did it at once).
-The controller runs at least at :data:`MIN_CONTROL_HZ` here (held for 1/60 s the body falls
+the SMPL humanoid, get the motors: the robots' single hinges track better without them.) With
+the torque held alone the toes and ankles (0.2 to 1.4 kg) rang up to PyBullet's 100 rad/s cap
+within a few steps on about half of the standing clips (any deep self-intersection of the start
+pose did it at once). The controller runs at least at :data:`MIN_CONTROL_HZ` here (held for 1/60 s the body falls
 on clips MuJoCo tracks). The rate used is in each result's ``info["control_hz"]``.
 """
 
