@@ -27,7 +27,11 @@ from .rotations import quat_normalize
 from .types import Condition, Motion, TrackResult
 
 __all__ = ["Reference", "foot_contacts_from_reference", "FailureMonitor", "assemble_result",
-           "body_position_error", "gaussian_smooth"]
+           "body_position_error", "gaussian_smooth", "SMOOTH_EDGES"]
+
+
+#: the ways :func:`gaussian_smooth` pads the ends of a signal
+SMOOTH_EDGES = ("replicate", "linear")
 
 
 def gaussian_smooth(x: np.ndarray, sigma_frames: float, edge: str = "replicate") -> np.ndarray:
@@ -38,8 +42,8 @@ def gaussian_smooth(x: np.ndarray, sigma_frames: float, edge: str = "replicate")
     where it is with 2 frames of smoothing); ``"linear"`` reflects the signal through its end
     values (``2 x[0] - x[k]``), which keeps a steady motion's ends and velocities unbiased.
     """
-    if edge not in ("replicate", "linear"):
-        raise ValueError(f"edge must be 'replicate' or 'linear', got {edge!r}")
+    if edge not in SMOOTH_EDGES:
+        raise ValueError(f"edge must be one of {SMOOTH_EDGES}, got {edge!r}")
     if sigma_frames <= 0 or x.shape[0] < 3:
         return np.array(x, dtype=np.float64)
     x = np.asarray(x, dtype=np.float64)

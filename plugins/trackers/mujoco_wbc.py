@@ -96,8 +96,10 @@ class WBCParams:
             raise ValueError("swing_clearance must be >= 0")
         if not 0.0 <= self.pb_motor_share < 1.0 or self.pb_solver_iterations < 1:
             raise ValueError("pb_motor_share must be in [0, 1) and pb_solver_iterations >= 1")
-        if self.smooth_edge not in ("linear", "replicate"):
-            raise ValueError(f"smooth_edge must be 'linear' or 'replicate', got {self.smooth_edge!r}")
+        from physmodpo_core.tracking import SMOOTH_EDGES
+
+        if self.smooth_edge not in SMOOTH_EDGES:
+            raise ValueError(f"smooth_edge must be one of {SMOOTH_EDGES}, got {self.smooth_edge!r}")
         if self.lookahead_samples < 0 or self.lookahead_horizon <= 0 or self.lookahead_every <= 0:
             raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
 

@@ -16,8 +16,9 @@ with it the total stays within the torque limit. (Only bodies built from such co
 the SMPL humanoid, get the motors: the robots' single hinges track better without them.) With
 the torque held alone the toes and ankles (0.2 to 1.4 kg) rang up to PyBullet's 100 rad/s cap
 within a few steps on about half of the standing clips (any deep self-intersection of the start
-pose did it at once). The controller runs at least at :data:`MIN_CONTROL_HZ` here (held for 1/60 s the body falls
-on clips MuJoCo tracks). The rate used is in each result's ``info["control_hz"]``.
+pose did it at once). The controller runs at least at :data:`MIN_CONTROL_HZ` here (held for
+1/60 s the body falls on clips MuJoCo tracks). The rate used is in each result's
+``info["control_hz"]``.
 """
 
 from __future__ import annotations
@@ -67,14 +68,14 @@ class _PyBulletPlant:
     def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
         p = self.p
         force = np.clip(tau, -self.tau_cap, self.tau_cap).tolist()
-        d = ep.ctrl.act_dof
-        h = self.model.opt.timestep
-        # the joint velocities the controller predicts at the end of each physics step
-        v_pred = data.qvel[d] + qacc[d] * (h * np.arange(1, n_sub + 1))[:, None]
+        if self.motor_share > 0:
+            # the joint velocities the controller predicts at the end of each physics step
+            d, h = ep.ctrl.act_dof, self.model.opt.timestep
+            v_pred = (data.qvel[d] + qacc[d] * (h * np.arange(1, n_sub + 1))[:, None]).tolist()
         for k in range(n_sub):  # applied torques are cleared by every step: send them again
             if self.motor_share > 0:
                 p.setJointMotorControlArray(self.body, self.joints, p.VELOCITY_CONTROL,
-                                            targetVelocities=v_pred[k].tolist(), forces=self.motor_force,
+                                            targetVelocities=v_pred[k], forces=self.motor_force,
                                             physicsClientId=self.client)
             p.setJointMotorControlArray(self.body, self.joints, p.TORQUE_CONTROL, forces=force,
                                         physicsClientId=self.client)
