@@ -545,19 +545,36 @@ def reference_wrench_residual(embodiment, reference, params: WBCParams | None = 
 
 
 class _MujocoPlant:
-    """MuJoCo as the plant: the controller's data is the simulated body itself."""
+    """MuJoCo as the plant: the controller's data is the simulated body itself.
+
+    A control step is ``begin`` (``mj_step1``: the position- and velocity-dependent quantities
+    the controller reads), the controller, then ``advance``, which finishes the first physics
+    step with ``mj_step2`` under the new ctrl: the same result as ``mj_forward`` followed by
+    ``mj_step``, without computing the first step's kinematics twice.
+    """
 
     def __init__(self, model, kp, kd):
+        import mujoco
+
         self.model, self.kp, self.kd = model, kp, kd
+        # mj_step2 integrates with Euler or the implicit integrators only (RK4 needs mj_step)
+        self.split = int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
 
     def reset(self, data, qpos, qvel) -> None:
         data.qpos[:] = qpos
         data.qvel[:] = qvel
 
-    def observe(self, data) -> None:
-        pass
+    def begin(self, data) -> None:
+        """Brings ``data`` up to date at the current state for a control step."""
+        import mujoco
+
+        if self.split:
+            mujoco.mj_step1(self.model, data)
+        else:
+            mujoco.mj_forward(self.model, data)
 
     def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
+        """``n_sub`` physics steps under the controller's torques; ``begin`` must have run at this state."""
         import mujoco
 
         q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
@@ -565,7 +582,10 @@ class _MujocoPlant:
         ctrl = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, h * np.arange(n_sub)[:, None], h)
         for k in range(n_sub):
             data.ctrl[:] = ctrl[k]
-            mujoco.mj_step(self.model, data)
+            if k == 0 and self.split:
+                mujoco.mj_step2(self.model, data)
+            else:
+                mujoco.mj_step(self.model, data)
 
     def close(self) -> None:
         pass
@@ -628,8 +648,8 @@ class _Lookahead:
             if f >= ep.motion.n_frames:
                 self.last_steps = steps
                 return sum(steps) / max(s, 1)
-            if s:
-                mujoco.mj_forward(self.model, d)
+            # (also at s = 0: the copied state may come from another model, PyBullet's synchronised view)
+            self.plant.begin(d)
             err = ep.body_error(d, f)
             if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
                 steps += [1.0] * (self.steps - s)  # diverged, lost or tipped over
@@ -753,8 +773,7 @@ class MujocoWBC:
             shift = np.zeros(4)
             while True:
                 t = step * interval
-                plant.observe(data)
-                mujoco.mj_forward(model, data)
+                plant.begin(data)
                 if t + 1e-9 >= next_frame / reference.fps:
                     ok, err = ep.check(data, next_frame, t)
                     if not ok:

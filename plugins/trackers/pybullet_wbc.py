@@ -60,10 +60,14 @@ class _PyBulletPlant:
     def reset(self, data, qpos, qvel) -> None:
         self.emb.pybullet_set_qpos(self.client, self.body, qpos, qvel)
 
-    def observe(self, data) -> None:
+    def begin(self, data) -> None:
+        """Synchronises the controller's MuJoCo view with PyBullet's state and brings it up to date."""
+        import mujoco
+
         q, v = self.emb.pybullet_get_state(self.client, self.body)
         data.qpos[:] = q
         data.qvel[:] = v
+        mujoco.mj_forward(self.model, data)
 
     def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
         p = self.p
