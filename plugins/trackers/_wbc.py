@@ -126,19 +126,19 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, passive: np.ndarray | None = None, 
     # start: the solution on the guessed set (all variables without a guess), clipped onto x >= 0
     P = np.ones(n, bool) if passive is None or len(passive) != n else passive.copy()
     idx = np.flatnonzero(P)
-    z = _spd_solve(H[np.ix_(idx, idx)], -g[idx])
+    z = _spd_solve(H.take(idx, 0).take(idx, 1), -g[idx])
     if z is None:
         P[:], idx, z = False, np.zeros(0, int), np.zeros(0)
-    elif not np.all(z > 0):
+    elif not (z > 0).all():
         x[idx] = np.maximum(z, 0.0)
         P = x > 0
         idx = np.flatnonzero(P)
-        z = _spd_solve(H[np.ix_(idx, idx)], -g[idx])
+        z = _spd_solve(H.take(idx, 0).take(idx, 1), -g[idx])
         if z is None:
             return np.zeros(n), np.zeros(n, bool)
     tol = 1e-11 * (1.0 + np.abs(g).max())
     for _ in range(max_iter):
-        if np.all(z > 0):
+        if (z > 0).all():
             x[:] = 0.0
             x[idx] = z
             grad = H @ x + g
@@ -157,7 +157,7 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, passive: np.ndarray | None = None, 
             x[drop] = 0.0
             P[drop] = False
         idx = np.flatnonzero(P)
-        z = _spd_solve(H[np.ix_(idx, idx)], -g[idx])
+        z = _spd_solve(H.take(idx, 0).take(idx, 1), -g[idx])
         if z is None:
             break
     return x, P
@@ -495,6 +495,14 @@ class WholeBodyController:
         """Re-solves the force QP with penalties on the torques that exceed their limits (see :meth:`_nnls_stage`)."""
         act, lim = self.act_dof, self.tau_max
         m = self.mass
+        # most steps are within the limits: check that first with matrix-vector products only
+        # (the margin keeps the answer the same as the full computation's below despite rounding)
+        nc = Jc.shape[0] // 3
+        beta = m * x
+        forces = (self.pyramid @ beta.reshape(nc, 4).T).T.reshape(-1)
+        tau_now = M[act] @ (q0 + Q @ beta) + h[act] - (Jc.T @ forces)[act]
+        if np.all(np.abs(tau_now) < (1.0 - 1e-6) * lim):
+            return x, passive
         # actuated torques, affine in x = beta / m: tau = tau0 + T x
         tau0 = (M[act] @ q0) + h[act]
         T = m * (M[act] @ Q - self._pyramid_columns(Jc)[act])
@@ -563,9 +571,10 @@ class WholeBodyController:
         bias = ap + arr + w * np.sum(w * r, axis=1, keepdims=True) - r * np.sum(w * w, axis=1, keepdims=True)
         Jc = Jc.reshape(3 * n, nv)
         rhs = -bias.reshape(-1) - self.g.contact_damping * (Jc @ v)
-        for i, c in enumerate(contacts):
-            if len(c) > 2 and c[2] > 0:  # a sole point above the floor: brought down onto it
-                rhs[3 * i + 2] -= self.g.contact_stiffness * c[2]
+        raised = [(i, c[2]) for i, c in enumerate(contacts) if len(c) > 2 and c[2] > 0]
+        if raised:  # sole points above the floor: brought down onto it
+            i, z = np.array(raised).T
+            rhs[3 * i.astype(int) + 2] -= self.g.contact_stiffness * z
         return Jc, rhs
 
     def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None,

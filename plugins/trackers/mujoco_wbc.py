@@ -387,7 +387,8 @@ class _Episode:
             down = self.sole_down[frame, k] if self.p.contacts_from_reference else np.ones(len(pts), bool)
             if not down.any():
                 down = pts[:, 2] <= pts[:, 2].min() + 1e-9
-            out.extend((b, p_, max(float(p_[2]), 0.0)) for p_ in pts[down])
+            sel = pts[down]
+            out.extend(zip([b] * len(sel), sel, np.maximum(sel[:, 2], 0.0).tolist()))
         return out
 
     def floor_contact_bodies(self, data) -> np.ndarray:
