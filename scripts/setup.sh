@@ -19,4 +19,6 @@ if [ "${1:-}" = "--test" ]; then
 else
   python -m pip install --quiet -e .
 fi
+# the whole-body controller's numba kernels, compiled once here (cached beside their source, ~20 s)
+python -c "from physmodpo_plugins.trackers._wbc_kernels import warm_up; warm_up()"
 python -c "import physmodpo_core, torch; print('physmodpo', physmodpo_core.__version__, '| torch', torch.__version__)"

@@ -47,20 +47,22 @@ def test_bounded_qp_all_positive_and_all_zero():
     assert not passive.any()
 
 
-def test_schur_solve_matches_the_kkt_solve_on_a_tracked_clip():
-    """Every control step of a real walking clip: the two solves give the same accelerations."""
+@pytest.mark.parametrize("content", ["walk-left", "bow"])
+def test_schur_solve_matches_the_kkt_solve_on_a_tracked_clip(content):
+    """Every control step of a real clip: the two solves give the same accelerations (walking: with
+    the swing feet's task rows, the Woodbury form; bowing: both feet down, the diagonal Hessian)."""
     from physmodpo_core.data.dataset import load_default
 
     reg = get_registry()
     emb = reg.create("embodiment", "smpl", {})
-    clip = next(m for m in load_default("test") if "walk-left" in m.name).slice(0, 30)
+    clip = next(m for m in load_default("test") if content in m.name).slice(0, 30)
     calls = []
     fast, kkt = WholeBodyController._joint_qp, WholeBodyController._joint_qp_kkt
 
     def both(self, *args):
         a = fast(self, *args)
         b = kkt(self, *args)
-        calls.append((a, b))
+        calls.append((a, b, args[5].shape[0]))  # args[5]: the Cartesian task rows (swing feet)
         return a
 
     WholeBodyController._joint_qp = both
@@ -69,10 +71,42 @@ def test_schur_solve_matches_the_kkt_solve_on_a_tracked_clip():
     finally:
         WholeBodyController._joint_qp = fast
     assert result.motion.n_frames > 20 and len(calls) > 40
-    for (qa, fa, _), (qb, fb, _) in calls:
+    rows = [r for _, _, r in calls]
+    assert max(rows) > 0 if content == "walk-left" else max(rows) == 0
+    for (qa, fa, _), (qb, fb, _), _ in calls:
         scale = 1.0 + np.abs(qb).max()
         np.testing.assert_allclose(qa, qb, atol=1e-6 * scale)
         np.testing.assert_allclose(fa, fb, atol=1e-6 * (1.0 + np.abs(fb).max()))
+
+
+def test_contact_rows_match_mujocos_point_jacobians():
+    """The contact rows from one Jacobian per body equal MuJoCo's Jacobian and bias at each point."""
+    import mujoco
+
+    from physmodpo_plugins.trackers._wbc import WBCGains
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    model = mujoco.MjModel.from_xml_string(emb.mjcf())
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(3)
+    data.qpos[:] = emb.rest_qpos()
+    data.qpos[7:] += rng.normal(0, 0.2, model.nq - 7)
+    data.qvel[:] = rng.normal(0, 1.0, model.nv)
+    mujoco.mj_forward(model, data)
+    gains = WBCGains()
+    ctrl = WholeBodyController(emb, model, gains)
+    contacts = [(b, data.xpos[b] + rng.normal(0, 0.1, 3), h) for b, h in
+                [(ctrl.feet[0], 0.0), (ctrl.feet[0], 0.02), (ctrl.feet[1], 0.0), (ctrl.feet[-1], 0.005)]]
+    Jc, rhs = ctrl._contact_rows(data, contacts)
+    jp, jdp = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    for i, (b, p, h) in enumerate(contacts):
+        mujoco.mj_jac(model, data, jp, None, p, b)
+        mujoco.mj_jacDot(model, data, jdp, None, p, b)
+        np.testing.assert_allclose(Jc[3 * i:3 * i + 3], jp, atol=1e-12)
+        # the point's bias acceleration (a point fixed on the body): Jdot v
+        expect = -(jdp @ data.qvel) - gains.contact_damping * (jp @ data.qvel)
+        expect[2] -= gains.contact_stiffness * h
+        np.testing.assert_allclose(rhs[3 * i:3 * i + 3], expect, atol=1e-8 * (1 + np.abs(expect).max()))
 
 
 def test_landing_feet_support_the_body():

@@ -32,11 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scipy.linalg.lapack import dpotrf, dpotrs
 from scipy.optimize import nnls
 
 from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
+
+from ._wbc_kernels import bounded_qp_kernel, contact_rows_kernel, force_stage, schur_stage
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CONSTRAINT_REG"]
 
@@ -119,58 +120,12 @@ def bounded_qp(H: np.ndarray, g: np.ndarray, passive: np.ndarray | None = None, 
     expected to be positive, e.g. the previous control step's): a good guess takes one or two
     small solves instead of one per positive variable. Returns ``(x, passive)``; the solution is
     unique, so the start changes only the path (agrees with scipy's ``nnls`` to rounding).
+    Compiled: :func:`~physmodpo_plugins.trackers._wbc_kernels.bounded_qp_kernel`.
     """
     n = len(g)
-    max_iter = max_iter or 3 * n + 10
-    x = np.zeros(n)
-    # start: the solution on the guessed set (all variables without a guess), clipped onto x >= 0
-    P = np.ones(n, bool) if passive is None or len(passive) != n else passive.copy()
-    idx = np.flatnonzero(P)
-    z = _spd_solve(H.take(idx, 0).take(idx, 1), -g[idx])
-    if z is None:
-        P[:], idx, z = False, np.zeros(0, int), np.zeros(0)
-    elif not (z > 0).all():
-        x[idx] = np.maximum(z, 0.0)
-        P = x > 0
-        idx = np.flatnonzero(P)
-        z = _spd_solve(H.take(idx, 0).take(idx, 1), -g[idx])
-        if z is None:
-            return np.zeros(n), np.zeros(n, bool)
-    tol = 1e-11 * (1.0 + np.abs(g).max())
-    for _ in range(max_iter):
-        if (z > 0).all():
-            x[:] = 0.0
-            x[idx] = z
-            grad = H @ x + g
-            grad[P] = np.inf
-            j = int(np.argmin(grad))
-            if grad[j] >= -tol:
-                break
-            P[j] = True
-        else:
-            # move from x towards z until the first variable reaches zero; drop it (and any other at zero)
-            xp = x[idx]
-            neg = z <= 0
-            alpha = np.min(xp[neg] / (xp[neg] - z[neg]))
-            x[idx] = xp + alpha * (z - xp)
-            drop = idx[(x[idx] <= 1e-14) | (neg & (xp / np.maximum(xp - z, 1e-300) <= alpha))]
-            x[drop] = 0.0
-            P[drop] = False
-        idx = np.flatnonzero(P)
-        z = _spd_solve(H.take(idx, 0).take(idx, 1), -g[idx])
-        if z is None:
-            break
-    return x, P
-
-
-def _spd_solve(A: np.ndarray, b: np.ndarray):
-    """``A^-1 b`` for a symmetric positive definite ``A`` (Cholesky), or None where it is not."""
-    if A.shape[0] == 0:
-        return np.zeros(0)
-    c, info = dpotrf(A, lower=1, clean=0)
-    if info:
-        return None
-    return dpotrs(c, b, lower=1)[0]
+    start = np.ones(n, bool) if passive is None or len(passive) != n else np.asarray(passive, bool)
+    return bounded_qp_kernel(np.ascontiguousarray(H, dtype=np.float64), np.ascontiguousarray(g, dtype=np.float64),
+                             start, int(max_iter or 3 * n + 10))
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
@@ -199,14 +154,14 @@ class WholeBodyController:
         self.sole = [np.asarray(embodiment.sole_points[f], dtype=np.float64) for f in embodiment.feet]
         self.tau_max = np.asarray(embodiment.torque_limits, dtype=np.float64)
         # actuator k drives dof act_dof[k]
-        self.act_dof = np.array([model.jnt_dofadr[model.actuator_trnid[k, 0]] for k in range(model.nu)])
+        self.act_dof = np.array([model.jnt_dofadr[model.actuator_trnid[k, 0]] for k in range(model.nu)], np.int64)
         self.act_qpos = np.array([model.jnt_qposadr[model.actuator_trnid[k, 0]] for k in range(model.nu)])
         mu = gains.mu
         basis = []
         for sx, sy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
             d = np.array([mu * sx, mu * sy, 1.0])
             basis.append(d / np.linalg.norm(d))
-        self.pyramid = np.array(basis).T  # (3, 4)
+        self.pyramid = np.ascontiguousarray(np.array(basis).T)  # (3, 4); C order, as the kernels are compiled for
         self.jacp = np.zeros((3, self.nv))
         self.jacr = np.zeros((3, self.nv))
         self.jdp = np.zeros((3, self.nv))
@@ -228,7 +183,9 @@ class WholeBodyController:
         self._qtmp, self._qrel = np.zeros(4), np.zeros(4)
         self._rel, self._err = np.zeros(9), np.zeros(3)
         self._warm: dict = {}
-        self._sums: dict = {}
+        self._no_rows = np.zeros((0, self.nv))  # no Cartesian tasks
+        self._no_mom = np.zeros((3, 0))  # no angular-momentum task
+        self._no_warm = np.zeros(0, bool)  # no active set to start from
 
     # ------------------------------------------------------------------ pieces
     def sole_world(self, data, k: int) -> np.ndarray:
@@ -331,7 +288,7 @@ class WholeBodyController:
         K[nv:, nv:] = -CONSTRAINT_REG * np.eye(n_eq)  # redundant or incompatible rows: least squares
         return K
 
-    def _joint_qp(self, data, M, h, a_des, W, H_extra, g_extra, Jc, bc, contacts, com_ref):
+    def _joint_qp(self, data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref):
         """Accelerations and contact forces chosen together.
 
         For given friction-pyramid coefficients ``beta`` the accelerations are the solution of the
@@ -341,58 +298,27 @@ class WholeBodyController:
         ``beta``: ``m a = sum f + m g``) is added; ``beta >= 0`` (a bound-constrained QP,
         :func:`bounded_qp`).
 
+        The tracking Hessian is ``diag(W) + U'U`` (``U``: the Cartesian tasks' rows, each
+        Jacobian times the square root of its weight), inverted through the Woodbury identity.
         The equality-constrained problem ``min 0.5 x'Hx - g'x, E x - e = -r lambda`` is solved by
         its Schur complement rather than the full KKT matrix: ``S = E H^-1 E' + r I`` is only
         (6 + 3 contacts) square, and the forces enter ``e`` through the six root rows only, so
         ``beta`` maps to accelerations through six columns of ``S^-1``. (The same solution as the
-        KKT solve, :meth:`_joint_qp_kkt`, to rounding; with the batched contact Jacobians and the
-        warm-started :func:`bounded_qp` it cut the controller's time 2.4x.)
+        KKT solve, :meth:`_joint_qp_kkt`, to rounding.) The algebra is compiled
+        (:mod:`~physmodpo_plugins.trackers._wbc_kernels`).
         """
-        nv = self.nv
-        nc = Jc.shape[0] // 3
-        nb = 4 * nc
-        E = np.concatenate((M[:6], Jc))  # (m, nv)
-        e0 = np.concatenate((-h[:6], bc))
-        gq = W * a_des + g_extra
-        Hq = np.diag(W) + H_extra if H_extra is not None else None
-        m_eq = E.shape[0]
-        rhs = np.empty((nv, m_eq + 1))
-        rhs[:, :m_eq] = E.T
-        rhs[:, m_eq] = gq
-        if Hq is None:  # no Cartesian tasks: the tracking Hessian is diagonal
-            sol = rhs / W[:, None]
-        else:
-            chol, info = dpotrf(Hq, lower=1, clean=0)
-            if info:
-                return self._joint_qp_kkt(data, M, h, a_des, W, H_extra, g_extra, Jc, bc, contacts, com_ref)
-            sol, _ = dpotrs(chol, rhs, lower=1)
-        Y, u = sol[:, :m_eq], sol[:, m_eq]  # H^-1 E', H^-1 g
-        EY = E @ Y
-        S = EY + CONSTRAINT_REG * np.eye(m_eq)
-        chol_s, info = dpotrf(S, lower=1, clean=0)
-        if info:
-            return self._joint_qp_kkt(data, M, h, a_des, W, H_extra, g_extra, Jc, bc, contacts, com_ref)
-        rhs_s = np.zeros((m_eq, 7))
-        rhs_s[:, 0] = E @ u - e0
-        rhs_s[:6, 1:] = np.eye(6)
-        sol_s, _ = dpotrs(chol_s, rhs_s, lower=1)
-        lam0, S6 = sol_s[:, 0], sol_s[:, 1:]
-        q0 = u - Y @ lam0
-        Z = Y @ S6  # (nv, 6): accelerations per unit root wrench from the contacts
-        G6 = np.einsum("cij,ik->jck", Jc[:, :6].reshape(nc, 3, 6), self.pyramid).reshape(6, nb)
-        # tracking cost 0.5 qacc' H qacc - g' qacc with qacc = q0 + Z G6 beta; H Y = E', H q0 - g = -E' lam0
-        ZHZ = S6.T @ EY @ S6
-        Hb = G6.T @ ZHZ @ G6
-        gb = -G6.T @ (S6.T @ (EY @ lam0))
-        return self._nnls_stage(data, M, h, Hb, gb, q0, Z @ G6, Jc, nc, contacts, com_ref)
+        ok, q0, Q, Hb, gb = schur_stage(M, h, a_des, np.ascontiguousarray(W, dtype=np.float64), U, g_extra, Jc, bc,
+                                        self.pyramid, CONSTRAINT_REG)
+        if not ok:
+            return self._joint_qp_kkt(data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref)
+        return self._nnls_stage(data, M, h, Hb, gb, q0, Q, Jc, contacts, com_ref)
 
-    def _joint_qp_kkt(self, data, M, h, a_des, W, H_extra, g_extra, Jc, bc, contacts, com_ref):
-        """:meth:`_joint_qp` through the full KKT matrix (the fallback where a Cholesky fails)."""
+    def _joint_qp_kkt(self, data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref):
+        """:meth:`_joint_qp` through the full KKT matrix (the fallback where a factorisation fails)."""
         nv = self.nv
-        nc = Jc.shape[0] // 3
         G = self._pyramid_columns(Jc)
         E = np.vstack([M[:6], Jc])
-        Hq = np.diag(W) + (H_extra if H_extra is not None else 0.0)
+        Hq = np.diag(W) + U.T @ U
         gq = W * a_des + g_extra
         K = self._kkt(Hq, E)
         rhs = np.zeros((nv + E.shape[0], 1 + G.shape[1]))
@@ -404,60 +330,42 @@ class WholeBodyController:
         except np.linalg.LinAlgError:
             sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         q0, Q = sol[:nv, 0], sol[:nv, 1:]
-        return self._nnls_stage(data, M, h, Q.T @ Hq @ Q, Q.T @ (Hq @ q0 - gq), q0, Q, Jc, nc, contacts,
-                                com_ref)
+        return self._nnls_stage(data, M, h, Q.T @ Hq @ Q, Q.T @ (Hq @ q0 - gq), q0, Q, Jc, contacts, com_ref)
 
-    def _nnls_stage(self, data, M, h, Hb, gb, q0, Q, Jc, nc, contacts, com_ref):
+    def _nnls_stage(self, data, M, h, Hb, gb, q0, Q, Jc, contacts, com_ref):
         """Adds the balance task to the cost in ``beta`` and solves it over ``beta >= 0``.
 
         With ``torque_limit_passes`` > 0, joints whose torque comes out beyond its limit get a
         stiff quadratic penalty pulling it back to the limit and the QP is solved again (at most
         that many times): the forces are then chosen so that the torques can be applied, instead
-        of being clipped afterwards.
+        of being clipped afterwards. (Compiled: :func:`~physmodpo_plugins.trackers._wbc_kernels.force_stage`.)
         """
-        nb = 4 * nc
         c, cd, a_c = self._com_feedback(data, com_ref)
         ang_ref, ang_rate_ref = com_ref[3], com_ref[4]
-        P, PtP = self._pyramid_sum(nc)  # a_com = P beta - g
         target = a_c.copy()
         target[2] += 9.81
-        w = self.g.w_com
-        Hb = Hb + w * PtP
-        gb = gb - w * (P.T @ target)
         if self.g.w_angmom > 0:
             pts = np.array([ct[1] for ct in contacts])
             d = self.pyramid.T
             mom = np.cross((pts - c)[:, None, :], d[None, :, :]).reshape(-1, 3).T / self.mass  # (3, nb)
             L = data.subtree_angmom[1]
             t_des = (ang_rate_ref + self.g.angmom_damping * (ang_ref - L)) / self.mass
-            Hb += self.g.w_angmom * mom.T @ mom
-            gb -= self.g.w_angmom * mom.T @ t_des
-        # solved for beta / mass (accelerations, order 1) so that the tolerances mean the same for any body
-        m = self.mass
-        Hs = (0.5 * m * m) * (Hb + Hb.T)
-        gs = m * gb
-        diag = np.arange(nb)
-        Hs[diag, diag] += self.g.force_reg + 1e-9 * (np.trace(Hs) + nb * self.g.force_reg) / nb
-        # min 0.5 x'Hx + g'x over x >= 0 by an active-set method (exact and bitwise deterministic;
-        # proxsuite's results were not reproducible across calls to the last bits)
+        else:
+            mom, t_des = self._no_mom, np.zeros(3)
         # warm-started from the previous step's active set on the same contacts (kept per simulation state,
         # so that lookahead rollouts do not change the main loop's path)
-        key = (id(data), tuple(c[0] for c in contacts))
-        x, passive = bounded_qp(Hs, gs, self._warm.get(key))
-        if self.g.torque_limit_passes > 0:
-            x, passive = self._respect_torque_limits(M, h, q0, Q, Jc, Hs, gs, x, passive)
+        key = (id(data), tuple(ct[0] for ct in contacts))
+        qacc, gen_f, residual, passive = force_stage(
+            M, h, np.ascontiguousarray(Hb), np.ascontiguousarray(gb), np.ascontiguousarray(q0),
+            np.ascontiguousarray(Q), Jc, self.pyramid, self.mass, target, float(self.g.w_com),
+            np.ascontiguousarray(mom), t_des, float(self.g.w_angmom), float(self.g.force_reg),
+            self._warm.get(key, self._no_warm), self.act_dof, self.tau_max, int(self.g.torque_limit_passes),
+            float(self.g.w_torque_limit))
         self._warm = {k: v for k, v in self._warm.items() if k[0] != id(data)}
         self._warm[key] = passive
-        beta = m * x
-        if not np.all(np.isfinite(beta)):
-            beta = np.zeros(nb)
-        qacc = q0 + Q @ beta
-        forces = (self.pyramid @ beta.reshape(nc, 4).T).T.reshape(-1)  # (3 nc,) world contact forces
-        gen_f = Jc.T @ forces
-        residual = float(np.linalg.norm(self.mass * (P @ beta - target)))
         return qacc, gen_f, residual
 
-    def _two_stage(self, data, M, h, a_des, W, H_extra, g_extra, Jc, bc, contacts, com_ref):
+    def _two_stage(self, data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref):
         """Contact forces first (balance law or root wrench), then the accelerations under them."""
         nv = self.nv
         G_cols = [self._pyramid_columns(Jc)] if len(Jc) else []
@@ -481,7 +389,7 @@ class WholeBodyController:
         # stage 2: accelerations closest to the desired ones under dynamics and contact constraints
         E = np.vstack([M[:6], Jc])
         e = np.r_[gen_f[:6] - h[:6], bc]
-        H = np.diag(W) + (H_extra if H_extra is not None else 0.0)
+        H = np.diag(W) + U.T @ U
         g = W * a_des + g_extra
         K = self._kkt(H, E)
         try:
@@ -490,44 +398,6 @@ class WholeBodyController:
         except np.linalg.LinAlgError:
             qacc = a_des
         return qacc, gen_f, residual, G
-
-    def _respect_torque_limits(self, M, h, q0, Q, Jc, Hs, gs, x, passive):
-        """Re-solves the force QP with penalties on the torques that exceed their limits (see :meth:`_nnls_stage`)."""
-        act, lim = self.act_dof, self.tau_max
-        m = self.mass
-        # most steps are within the limits: check that first with matrix-vector products only
-        # (the margin keeps the answer the same as the full computation's below despite rounding)
-        nc = Jc.shape[0] // 3
-        beta = m * x
-        forces = (self.pyramid @ beta.reshape(nc, 4).T).T.reshape(-1)
-        tau_now = M[act] @ (q0 + Q @ beta) + h[act] - (Jc.T @ forces)[act]
-        if np.all(np.abs(tau_now) < (1.0 - 1e-6) * lim):
-            return x, passive
-        # actuated torques, affine in x = beta / m: tau = tau0 + T x
-        tau0 = (M[act] @ q0) + h[act]
-        T = m * (M[act] @ Q - self._pyramid_columns(Jc)[act])
-        held = np.zeros(len(act), bool)
-        target = np.zeros(len(act))
-        Hs, gs = Hs.copy(), gs.copy()
-        for _ in range(self.g.torque_limit_passes):
-            tau = tau0 + T @ x
-            new = (np.abs(tau) > lim) & ~held
-            if not new.any():
-                break
-            held |= new
-            target[new] = np.sign(tau[new]) * lim[new] * 0.98
-            rows = T[new] / lim[new, None]
-            Hs += self.g.w_torque_limit * rows.T @ rows
-            gs += self.g.w_torque_limit * rows.T @ ((tau0[new] - target[new]) / lim[new])
-            x, passive = bounded_qp(Hs, gs, passive)
-        return x, passive
-
-    def _pyramid_sum(self, nc: int):
-        """(3, 4 nc) total contact force per unit pyramid coefficient over the mass, and its Gram matrix."""
-        if nc not in self._sums:
-            P = np.tile(self.pyramid, nc) / self.mass
-            self._sums[nc] = (P, P.T @ P)
-        return self._sums[nc]
 
     def _pyramid_columns(self, Jc: np.ndarray) -> np.ndarray:
         """(nv, 4 nc) generalised forces of the friction-pyramid edges of every contact."""
@@ -542,8 +412,8 @@ class WholeBodyController:
         ``Jdot_o v + (Jdot_r v) x r + w x (w x r)`` (far cheaper than a MuJoCo call per point).
         """
         mj, model, nv = self.mj, self.model, self.nv
-        n = len(contacts)
         pts = np.array([c[1] for c in contacts])
+        heights = np.array([c[2] if len(c) > 2 else 0.0 for c in contacts])
         bodies = [c[0] for c in contacts]
         order = list(dict.fromkeys(bodies))
         slot = {b: i for i, b in enumerate(order)}
@@ -553,29 +423,9 @@ class WholeBodyController:
         for i, b in enumerate(order):
             mj.mj_jac(model, data, JP[i], JR[i], data.xpos[b], b)
             mj.mj_jacDot(model, data, JDP[i], JDR[i], data.xpos[b], b)
-        v = data.qvel
         k = np.array([slot[b] for b in bodies])
-        r = pts - data.xpos[order][k]  # (n, 3) from the body origin
-        ap, ar, w = (JDP @ v)[k], (JDR @ v)[k], (JR @ v)[k]  # (n, 3) each
-        jp, jr = JP[k], JR[k]  # (n, 3, nv)
-        r0, r1, r2 = r[:, 0, None], r[:, 1, None], r[:, 2, None]
-        Jc = np.empty((n, 3, nv))
-        Jc[:, 0] = jp[:, 0] + r2 * jr[:, 1] - r1 * jr[:, 2]
-        Jc[:, 1] = jp[:, 1] - r2 * jr[:, 0] + r0 * jr[:, 2]
-        Jc[:, 2] = jp[:, 2] + r1 * jr[:, 0] - r0 * jr[:, 1]
-        # ap + ar x r + w x (w x r); the cross product written out (np.cross costs more than the rest here)
-        arr = np.empty_like(r)
-        arr[:, 0] = ar[:, 1] * r[:, 2] - ar[:, 2] * r[:, 1]
-        arr[:, 1] = ar[:, 2] * r[:, 0] - ar[:, 0] * r[:, 2]
-        arr[:, 2] = ar[:, 0] * r[:, 1] - ar[:, 1] * r[:, 0]
-        bias = ap + arr + w * np.sum(w * r, axis=1, keepdims=True) - r * np.sum(w * w, axis=1, keepdims=True)
-        Jc = Jc.reshape(3 * n, nv)
-        rhs = -bias.reshape(-1) - self.g.contact_damping * (Jc @ v)
-        raised = [(i, c[2]) for i, c in enumerate(contacts) if len(c) > 2 and c[2] > 0]
-        if raised:  # sole points above the floor: brought down onto it
-            i, z = np.array(raised).T
-            rhs[3 * i.astype(int) + 2] -= self.g.contact_stiffness * z
-        return Jc, rhs
+        return contact_rows_kernel(JP, JR, JDP, JDR, data.xpos[order], k, pts, data.qvel, heights,
+                                   float(self.g.contact_damping), float(self.g.contact_stiffness))
 
     def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None,
               orient_tasks=()):
@@ -606,29 +456,31 @@ class WholeBodyController:
             Jc, bc = self._contact_rows(data, contacts)
         else:
             Jc, bc = np.zeros((0, nv)), np.zeros(0)
-        H_extra = None
+        # task rows: each Cartesian task's Jacobian times the square root of its weight (Hessian U'U)
+        rows = []
         g_extra = np.zeros(nv)
         for body, pos, vel, acc, weight in cart_tasks:
             J, jdv = self._body_jac(data, body, data.xpos[body], rot=False)
             r = acc + self.kp_f * (pos - data.xpos[body]) + self.kd_f * (vel - J @ data.qvel) - jdv
-            H_extra = weight * J.T @ J if H_extra is None else H_extra + weight * J.T @ J
+            rows.append(np.sqrt(weight) * J)
             g_extra += weight * J.T @ r
         for body, rot, omega, weight in orient_tasks:
             J6, jdv6 = self._body_jac(data, body, data.xpos[body], rot=True)
             Jr, jdvr = J6[3:], jdv6[3:]
             R = data.xmat[body].reshape(3, 3)
             r = self.kp_f * _rotvec(rot @ R.T) + self.kd_f * (omega - Jr @ data.qvel) - jdvr
-            H_extra = weight * Jr.T @ Jr if H_extra is None else H_extra + weight * Jr.T @ Jr
+            rows.append(np.sqrt(weight) * Jr)
             g_extra += weight * Jr.T @ r
+        U = np.concatenate(rows) if rows else self._no_rows
 
         if contacts and com_ref is not None and self.g.joint_qp:
-            qacc, gen_f, residual = self._joint_qp(data, M, h, a_des, W, H_extra, g_extra, Jc, bc, contacts, com_ref)
+            qacc, gen_f, residual = self._joint_qp(data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref)
             G = True
         else:
-            qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, H_extra, g_extra, Jc, bc,
+            qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, U, g_extra, Jc, bc,
                                                        contacts, com_ref)
         tau_full = M @ qacc + h - gen_f
-        tau = np.clip(tau_full[self.act_dof], -self.tau_max, self.tau_max)
+        tau = np.minimum(np.maximum(tau_full[self.act_dof], -self.tau_max), self.tau_max)
         info = {"wrench_residual": residual, "n_contacts": len(contacts),
                 "torque_saturation": float(np.max(np.abs(tau_full[self.act_dof]) / self.tau_max)),
                 "contact_force_z": float(gen_f[2]) if G is not None else 0.0}

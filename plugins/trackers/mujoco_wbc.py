@@ -351,7 +351,7 @@ class _Episode:
 
     def contacts(self, data, t: float) -> list[tuple[int, np.ndarray]]:
         """The simulator's floor contacts on feet that the reference has planted: (body, point)."""
-        frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
+        frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
         out = []
         model = self.model
         if self.p.sole_contacts:
@@ -376,17 +376,21 @@ class _Episode:
         so a foot that lands on an edge is turned flat (or onto the reference's edge) under load
         and the support polygon is the reference's, not a single corner.
         """
-        touching = set(self.floor_contact_bodies(data).tolist())
+        touching = None  # MuJoCo's floor contacts, looked up only for a foot above touch_distance
         out = []
         for k, b in enumerate(self.ctrl.feet):
             if self.p.contacts_from_reference and not self.ref_contact[frame, k]:
                 continue
             pts = self.ctrl.sole_world(data, k)
-            if b not in touching and pts[:, 2].min() > self.p.touch_distance:
-                continue
+            low = pts[:, 2].min()
+            if low > self.p.touch_distance:
+                if touching is None:
+                    touching = set(self.floor_contact_bodies(data).tolist())
+                if b not in touching:
+                    continue
             down = self.sole_down[frame, k] if self.p.contacts_from_reference else np.ones(len(pts), bool)
             if not down.any():
-                down = pts[:, 2] <= pts[:, 2].min() + 1e-9
+                down = pts[:, 2] <= low + 1e-9
             sel = pts[down]
             out.extend(zip([b] * len(sel), sel, np.maximum(sel[:, 2], 0.0).tolist()))
         return out
@@ -412,7 +416,7 @@ class _Episode:
         orientation, so that a foot rolled onto an edge lies flat again."""
         if self.p.w_foot_orientation <= 0:
             return []
-        frame = int(np.clip(round(t * self.motion.fps), 0, self.motion.n_frames - 1))
+        frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
         touching = {c[0] for c in contacts}
         return [(b, self.foot_rot[k][frame], self.foot_omega[k][frame], self.p.w_foot_orientation)
                 for k, b in enumerate(self.ctrl.feet) if b in touching and self.ref_contact[frame, k]]

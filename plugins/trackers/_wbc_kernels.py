@@ -1,0 +1,368 @@
+"""Compiled (numba) numerical core of the whole-body controller's joint QP.
+
+The controller's QP is small (tens of variables) and solved at every control step, so in
+NumPy its cost was mostly the interpreter's: about a hundred array calls per step, each
+costing more than its arithmetic. These kernels do the same algebra in compiled loops and
+BLAS products; :class:`~physmodpo_plugins.trackers._wbc.WholeBodyController` documents the
+method, and the tests hold the kernels to the dense KKT solve and to scipy's NNLS.
+
+Compiled on first use and cached next to this file (``cache=True``), so later processes
+load them in a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel"]
+
+
+@njit(cache=True)
+def _cholesky(A, n):
+    """Lower Cholesky factor of the leading ``n x n`` block of ``A`` (ok flag, factor)."""
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False, L
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return True, L
+
+
+@njit(cache=True)
+def _chol_solve(L, B):
+    """``(L L')^-1 B`` for a lower factor ``L`` and a matrix ``B`` (n, r)."""
+    n, r = B.shape
+    X = B.copy()
+    for i in range(n):
+        for k in range(i):
+            lik = L[i, k]
+            if lik != 0.0:
+                for c in range(r):
+                    X[i, c] -= lik * X[k, c]
+        d = L[i, i]
+        for c in range(r):
+            X[i, c] /= d
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            lki = L[k, i]
+            if lki != 0.0:
+                for c in range(r):
+                    X[i, c] -= lki * X[k, c]
+        d = L[i, i]
+        for c in range(r):
+            X[i, c] /= d
+    return X
+
+
+@njit(cache=True)
+def _sub_solve(H, g, idx):
+    """``-H[idx, idx]^-1 g[idx]`` (ok flag, solution)."""
+    m = len(idx)
+    A = np.empty((m, m))
+    b = np.empty((m, 1))
+    for a in range(m):
+        for c in range(m):
+            A[a, c] = H[idx[a], idx[c]]
+        b[a, 0] = -g[idx[a]]
+    ok, L = _cholesky(A, m)
+    if not ok:
+        return False, np.zeros(m)
+    return True, _chol_solve(L, b)[:, 0]
+
+
+@njit(cache=True)
+def bounded_qp_kernel(H, g, passive, max_iter):
+    """``argmin 0.5 x'Hx + g'x`` over ``x >= 0`` (primal active set started from ``passive``);
+    see :func:`~physmodpo_plugins.trackers._wbc.bounded_qp`. Returns ``(x, passive)``.
+
+    Exact and bitwise deterministic (proxsuite's results were not reproducible across calls to
+    the last bits; pooled and serial tracking must give identical results)."""
+    n = len(g)
+    x = np.zeros(n)
+    P = passive.copy()
+    idx = np.flatnonzero(P)
+    ok, z = _sub_solve(H, g, idx)
+    if not ok:  # no solution on the guessed set: start from the empty one
+        P[:] = False
+        idx = np.flatnonzero(P)
+        z = np.zeros(0)
+    elif not np.all(z > 0):
+        for a in range(len(idx)):
+            x[idx[a]] = max(z[a], 0.0)
+        P = x > 0
+        idx = np.flatnonzero(P)
+        ok, z = _sub_solve(H, g, idx)
+        if not ok:
+            return np.zeros(n), np.zeros(n, np.bool_)
+    tol = 1e-11 * (1.0 + np.abs(g).max())
+    for _ in range(max_iter):
+        if np.all(z > 0):
+            x[:] = 0.0
+            for a in range(len(idx)):
+                x[idx[a]] = z[a]
+            grad = H @ x + g
+            j, best = -1, np.inf
+            for i in range(n):
+                if not P[i] and grad[i] < best:
+                    j, best = i, grad[i]
+            if j < 0 or best >= -tol:
+                break
+            P[j] = True
+        else:
+            # move from x towards z until the first variable reaches zero; drop it (and any other at zero)
+            alpha = np.inf
+            for a in range(len(idx)):
+                if z[a] <= 0:
+                    xp = x[idx[a]]
+                    alpha = min(alpha, xp / (xp - z[a]))
+            for a in range(len(idx)):
+                i = idx[a]
+                xp = x[i]
+                x[i] = xp + alpha * (z[a] - xp)
+                if x[i] <= 1e-14 or (z[a] <= 0 and xp / max(xp - z[a], 1e-300) <= alpha):
+                    x[i] = 0.0
+                    P[i] = False
+        idx = np.flatnonzero(P)
+        ok, z = _sub_solve(H, g, idx)
+        if not ok:
+            break
+    return x, P
+
+
+@njit(cache=True)
+def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
+    """Accelerations affine in the friction-pyramid coefficients: ``qacc = q0 + Q beta``, and the
+    tracking cost ``0.5 beta' Hb beta + gb' beta`` (constant dropped).
+
+    The tracking Hessian is ``diag(W) + U'U`` (``U``: the Cartesian tasks' weighted Jacobian
+    rows, possibly none), inverted through the Woodbury identity; the equality constraints
+    (root equations of motion, no-slip contacts) by their Schur complement ``E H^-1 E' + reg I``.
+    Returns ``(ok, q0, Q, Hb, gb)``; ``ok`` is False where a factorisation failed.
+    """
+    nv = M.shape[0]
+    nc = Jc.shape[0] // 3
+    nb = 4 * nc
+    m_eq = 6 + 3 * nc
+    E = np.empty((m_eq, nv))
+    E[:6] = M[:6]
+    E[6:] = Jc
+    e0 = np.empty(m_eq)
+    e0[:6] = -h[:6]
+    e0[6:] = bc
+    gq = W * a_des + g_extra
+    # H^-1 [E' gq]: diagonal part, then the Woodbury correction for the task rows
+    rhs = np.empty((nv, m_eq + 1))
+    rhs[:, :m_eq] = E.T
+    rhs[:, m_eq] = gq
+    winv = 1.0 / W
+    sol = rhs * winv.reshape(nv, 1)
+    k = U.shape[0]
+    if k:
+        UD = U * winv.reshape(1, nv)  # U D^-1
+        C = UD @ U.T
+        for i in range(k):
+            C[i, i] += 1.0
+        ok, Lc = _cholesky(C, k)
+        if not ok:
+            return False, np.zeros(nv), np.zeros((nv, nb)), np.zeros((nb, nb)), np.zeros(nb)
+        sol = sol - UD.T @ _chol_solve(Lc, U @ sol)
+    Y = np.ascontiguousarray(sol[:, :m_eq])
+    u = np.ascontiguousarray(sol[:, m_eq])
+    EY = E @ Y
+    S = EY.copy()
+    for i in range(m_eq):
+        S[i, i] += reg
+    ok, Ls = _cholesky(S, m_eq)
+    if not ok:
+        return False, np.zeros(nv), np.zeros((nv, nb)), np.zeros((nb, nb)), np.zeros(nb)
+    rhs_s = np.zeros((m_eq, 7))
+    rhs_s[:, 0] = E @ u - e0
+    for i in range(6):
+        rhs_s[i, 1 + i] = 1.0
+    sol_s = _chol_solve(Ls, rhs_s)
+    lam0 = np.ascontiguousarray(sol_s[:, 0])
+    S6 = np.ascontiguousarray(sol_s[:, 1:])
+    q0 = u - Y @ lam0
+    Z = Y @ S6  # (nv, 6): accelerations per unit root wrench from the contacts
+    G6 = np.empty((6, nb))  # root wrench per unit pyramid coefficient
+    for c in range(nc):
+        for r in range(6):
+            for e in range(4):
+                G6[r, 4 * c + e] = (Jc[3 * c, r] * pyramid[0, e] + Jc[3 * c + 1, r] * pyramid[1, e]
+                                    + Jc[3 * c + 2, r] * pyramid[2, e])
+    ZHZ = S6.T @ (EY @ S6)
+    Hb = G6.T @ (ZHZ @ G6)
+    gb = -(G6.T @ (S6.T @ (EY @ lam0)))
+    return True, q0, Z @ G6, Hb, gb
+
+
+@njit(cache=True)
+def _pyramid_forces(pyramid, beta, nc):
+    """(3 nc,) world contact forces of the pyramid coefficients ``beta``."""
+    f = np.zeros(3 * nc)
+    for c in range(nc):
+        for i in range(3):
+            s = 0.0
+            for e in range(4):
+                s += pyramid[i, e] * beta[4 * c + e]
+            f[3 * c + i] = s
+    return f
+
+
+@njit(cache=True)
+def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_des, w_angmom, force_reg,
+                warm, act, lim, passes, w_limit):
+    """The balance task added to the cost in ``beta``, the bounded QP over ``beta >= 0``, and the
+    torque-limit re-solves; see :meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController._nnls_stage`.
+
+    ``target``: desired total contact force over the mass (CoM acceleration plus gravity);
+    ``mom`` (3, nb) and ``t_des`` (3,): the angular-momentum task (used when ``w_angmom > 0``).
+    Returns ``(qacc, gen_f, residual, passive)``.
+    """
+    nc = Jc.shape[0] // 3
+    nb = 4 * nc
+    nv = M.shape[0]
+    P = np.empty((3, nb))  # total contact force per unit coefficient, over the mass
+    for c in range(nc):
+        for i in range(3):
+            for e in range(4):
+                P[i, 4 * c + e] = pyramid[i, e] / mass
+    Hb = Hb + w_com * (P.T @ P)
+    gb = gb - w_com * (P.T @ target)
+    if w_angmom > 0:
+        Hb = Hb + w_angmom * (mom.T @ mom)
+        gb = gb - w_angmom * (mom.T @ t_des)
+    # solved for beta / mass (accelerations, order 1) so that the tolerances mean the same for any body
+    m = mass
+    Hs = (0.5 * m * m) * (Hb + Hb.T)
+    gs = m * gb
+    tr = 0.0
+    for i in range(nb):
+        tr += Hs[i, i]
+    for i in range(nb):
+        Hs[i, i] += force_reg + 1e-9 * (tr + nb * force_reg) / nb
+    start = warm.copy() if len(warm) == nb else np.ones(nb, np.bool_)
+    x, passive = bounded_qp_kernel(Hs, gs, start, 3 * nb + 10)
+    if passes > 0:
+        # torques of the solution, and only where one exceeds its limit the penalised re-solves
+        Ma = np.ascontiguousarray(M[act])
+        beta = m * x
+        gen = Jc.T @ _pyramid_forces(pyramid, beta, nc)
+        tau = Ma @ (q0 + Q @ beta) + h[act] - gen[act]
+        over = False
+        for i in range(len(act)):
+            if abs(tau[i]) >= (1.0 - 1e-6) * lim[i]:
+                over = True
+        if over:
+            Gc = np.empty((nv, nb))  # generalised forces of the pyramid edges
+            for c in range(nc):
+                for e in range(4):
+                    for v in range(nv):
+                        Gc[v, 4 * c + e] = (Jc[3 * c, v] * pyramid[0, e] + Jc[3 * c + 1, v] * pyramid[1, e]
+                                            + Jc[3 * c + 2, v] * pyramid[2, e])
+            tau0 = Ma @ q0 + h[act]
+            T = m * (Ma @ Q - np.ascontiguousarray(Gc[act]))
+            held = np.zeros(len(act), np.bool_)
+            tgt = np.zeros(len(act))
+            Hs = Hs.copy()
+            gs = gs.copy()
+            for _ in range(passes):
+                tau = tau0 + T @ x
+                new = (np.abs(tau) > lim) & ~held
+                if not new.any():
+                    break
+                held |= new
+                rows_i = np.flatnonzero(new)
+                rows = np.empty((len(rows_i), nb))
+                dev = np.empty(len(rows_i))
+                for a in range(len(rows_i)):
+                    i = rows_i[a]
+                    tgt[i] = np.sign(tau[i]) * lim[i] * 0.98
+                    rows[a] = T[i] / lim[i]
+                    dev[a] = (tau0[i] - tgt[i]) / lim[i]
+                Hs += w_limit * (rows.T @ rows)
+                gs += w_limit * (rows.T @ dev)
+                x, passive = bounded_qp_kernel(Hs, gs, passive, 3 * nb + 10)
+    beta = m * x
+    if not np.all(np.isfinite(beta)):
+        beta = np.zeros(nb)
+    qacc = q0 + Q @ beta
+    gen_f = Jc.T @ _pyramid_forces(pyramid, beta, nc)
+    resid = P @ beta - target
+    residual = mass * np.sqrt(resid @ resid)
+    return qacc, gen_f, residual, passive
+
+
+@njit(cache=True)
+def contact_rows_kernel(JP, JR, JDP, JDR, origins, k, pts, v, heights, damping, stiffness):
+    """(3 n, nv) point Jacobians and (3 n,) no-slip right-hand sides of ``n`` contact points.
+
+    Point ``i`` is fixed on body slot ``k[i]``, whose origin Jacobians (``JP``, ``JR``, each
+    (bodies, 3, nv)) and their derivatives are given: ``J_p = J_o - [r]x J_r`` with
+    ``r = p - o``, bias ``Jdot_o v + (Jdot_r v) x r + w x (w x r)``; the right-hand side is minus
+    the bias, minus ``damping`` times the point's velocity and, for a point ``heights[i]`` above
+    the floor, minus ``stiffness`` times that height on its vertical row.
+    """
+    n = len(k)
+    nv = len(v)
+    nbod = JP.shape[0]
+    ap, ar, w = np.empty((nbod, 3)), np.empty((nbod, 3)), np.empty((nbod, 3))
+    for b in range(nbod):
+        ap[b] = JDP[b] @ v
+        ar[b] = JDR[b] @ v
+        w[b] = JR[b] @ v
+    Jc = np.empty((3 * n, nv))
+    rhs = np.empty(3 * n)
+    for i in range(n):
+        b = k[i]
+        r0, r1, r2 = pts[i, 0] - origins[b, 0], pts[i, 1] - origins[b, 1], pts[i, 2] - origins[b, 2]
+        jp, jr = JP[b], JR[b]
+        for c in range(nv):
+            Jc[3 * i, c] = jp[0, c] + r2 * jr[1, c] - r1 * jr[2, c]
+            Jc[3 * i + 1, c] = jp[1, c] - r2 * jr[0, c] + r0 * jr[2, c]
+            Jc[3 * i + 2, c] = jp[2, c] + r1 * jr[0, c] - r0 * jr[1, c]
+        a0, a1, a2 = ar[b, 0], ar[b, 1], ar[b, 2]
+        w0, w1, w2 = w[b, 0], w[b, 1], w[b, 2]
+        wr = w0 * r0 + w1 * r1 + w2 * r2
+        ww = w0 * w0 + w1 * w1 + w2 * w2
+        bias0 = ap[b, 0] + (a1 * r2 - a2 * r1) + w0 * wr - r0 * ww
+        bias1 = ap[b, 1] + (a2 * r0 - a0 * r2) + w1 * wr - r1 * ww
+        bias2 = ap[b, 2] + (a0 * r1 - a1 * r0) + w2 * wr - r2 * ww
+        vel = Jc[3 * i:3 * i + 3] @ v
+        rhs[3 * i] = -bias0 - damping * vel[0]
+        rhs[3 * i + 1] = -bias1 - damping * vel[1]
+        rhs[3 * i + 2] = -bias2 - damping * vel[2]
+        if heights[i] > 0:
+            rhs[3 * i + 2] -= stiffness * heights[i]
+    return Jc, rhs
+
+
+def warm_up() -> None:
+    """Compiles every kernel (into numba's cache) on a small problem with the controller's argument
+    types, so that the first tracked motion does not wait for the compiler (``scripts/setup.sh``)."""
+    nv, nc = 8, 2
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(nv, nv))
+    M = A @ A.T + nv * np.eye(nv)
+    pyramid = np.abs(rng.normal(size=(3, 4)))
+    Jc = rng.normal(size=(3 * nc, nv))
+    J3 = np.ascontiguousarray(rng.normal(size=(1, 3, nv)))
+    Jc2, bc = contact_rows_kernel(J3, J3.copy(), J3.copy(), J3.copy(), np.zeros((1, 3)), np.zeros(nc, np.int64),
+                                  rng.normal(size=(nc, 3)), rng.normal(size=nv), np.array([0.0, 0.01]), 20.0, 100.0)
+    for U in (np.zeros((0, nv)), rng.normal(size=(3, nv))):
+        ok, q0, Q, Hb, gb = schur_stage(M, rng.normal(size=nv), rng.normal(size=nv), np.ones(nv), U,
+                                        np.zeros(nv), Jc, bc, pyramid, 1e-3)
+        force_stage(M, rng.normal(size=nv), Hb, gb, q0, Q, Jc, pyramid, 10.0, np.array([0.0, 0.0, 9.81]), 100.0,
+                    np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
+                    np.ones(nv - 6), 3, 1e5)
+    bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
