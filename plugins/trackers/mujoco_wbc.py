@@ -134,15 +134,23 @@ def prepare_model(embodiment, params: WBCParams):
     return model, kp, kd
 
 
+_THREADPOOLS: list = []  # threadpoolctl's view of the loaded BLAS/OpenMP libraries, found once per process
+
+
 def _one_blas_thread():
-    """A context limiting BLAS/OpenMP to one thread (threadpoolctl), or a no-op without it."""
+    """A context limiting BLAS/OpenMP to one thread (threadpoolctl), or a no-op without it.
+
+    The libraries are looked up once per process (a scan of the loaded shared objects, about 3 ms:
+    a tenth of a short clip's tracking time when done per call)."""
     import contextlib
 
     try:
-        from threadpoolctl import threadpool_limits
+        from threadpoolctl import ThreadpoolController
     except ImportError:
         return contextlib.nullcontext()
-    return threadpool_limits(1)
+    if not _THREADPOOLS:
+        _THREADPOOLS.append(ThreadpoolController())
+    return _THREADPOOLS[0].limit(limits=1)
 
 
 def _angular_velocity(rot: np.ndarray, fps: float) -> np.ndarray:
