@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel"]
+__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel", "warm_up"]
 
 
 @njit(cache=True)
@@ -366,3 +366,20 @@ def warm_up() -> None:
                     np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
                     np.ones(nv - 6), 3, 1e5)
     bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
+    predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
+                          np.ones(nv - 6), 0.002, 8)
+
+
+@njit(cache=True)
+def predicted_ctrl_kernel(q0, v0, tau, a, kp, kd, h, n_sub):
+    """(n_sub, nu) actuator ctrl for each physics step of a control interval; see
+    :meth:`~physmodpo_plugins.trackers.mujoco_wbc._Episode.predicted_ctrl`."""
+    nu = len(q0)
+    out = np.empty((n_sub, nu))
+    for k in range(n_sub):
+        s = h * k
+        for j in range(nu):
+            q_pred = q0[j] + v0[j] * s + 0.5 * a[j] * s * s
+            v_next = v0[j] + a[j] * (s + h)
+            out[k, j] = q_pred + (tau[j] + kd[j] * v_next) / kp[j]
+    return out

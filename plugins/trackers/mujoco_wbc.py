@@ -258,6 +258,8 @@ class _Episode:
         self.floor_mask = np.asarray(model.geom_bodyid) == 0
         self.foot_body_set = set(self.ctrl.feet)
         self.foot_index = {b: k for k, b in enumerate(self.ctrl.feet)}
+        self._feet_arr = np.asarray(self.ctrl.feet, dtype=np.int64)
+        self._sole_stack = np.stack(self.ctrl.sole)  # (F, P, 3): the same number of sole corners on every foot
         self.ref_heights = ref_pos[..., 2]
         # masked mode: controlled targets
         self.targets = None
@@ -384,24 +386,28 @@ class _Episode:
         so a foot that lands on an edge is turned flat (or onto the reference's edge) under load
         and the support polygon is the reference's, not a single corner.
         """
-        touching = None  # MuJoCo's floor contacts, looked up only for a foot above touch_distance
-        out = []
-        for k, b in enumerate(self.ctrl.feet):
-            if self.p.contacts_from_reference and not self.ref_contact[frame, k]:
-                continue
-            pts = self.ctrl.sole_world(data, k)
-            low = pts[:, 2].min()
-            if low > self.p.touch_distance:
-                if touching is None:
-                    touching = set(self.floor_contact_bodies(data).tolist())
-                if b not in touching:
-                    continue
-            down = self.sole_down[frame, k] if self.p.contacts_from_reference else np.ones(len(pts), bool)
-            if not down.any():
-                down = pts[:, 2] <= low + 1e-9
-            sel = pts[down]
-            out.extend(zip([b] * len(sel), sel, np.maximum(sel[:, 2], 0.0).tolist()))
-        return out
+        feet = self._feet_arr
+        R = data.xmat[feet].reshape(-1, 3, 3)
+        pts = data.xpos[feet][:, None, :] + np.einsum("fpj,fij->fpi", self._sole_stack, R)  # (F, P, 3)
+        z = pts[..., 2]
+        low = z.min(1)
+        keep = self.ref_contact[frame] if self.p.contacts_from_reference else np.ones(len(feet), bool)
+        keep = keep & (low <= self.p.touch_distance)
+        lifted = np.flatnonzero(~keep & (self.ref_contact[frame] if self.p.contacts_from_reference else True))
+        if len(lifted):  # above touch_distance: a foot touches if MuJoCo reports a floor contact on it
+            touching = set(self.floor_contact_bodies(data).tolist())
+            for k in lifted:
+                keep[k] = int(feet[k]) in touching
+        if not keep.any():
+            return []
+        down = self.sole_down[frame] if self.p.contacts_from_reference else np.ones(z.shape, bool)
+        none = ~down.any(1)
+        if none.any():  # no corner of the reference's down: the lowest one(s)
+            down = down.copy()
+            down[none] = z[none] <= low[none, None] + 1e-9
+        f, q = np.nonzero(down & keep[:, None])
+        sel = pts[f, q]
+        return list(zip(feet[f].tolist(), sel, np.maximum(sel[:, 2], 0.0).tolist()))
 
     def floor_contact_bodies(self, data) -> np.ndarray:
         """Bodies of the geoms in contact with the floor, one entry per contact."""
@@ -494,20 +500,19 @@ class _Episode:
                                      self.bad_contact(data, frame), frame)
         return ok, err
 
-    def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, s, h: float) -> np.ndarray:
-        """ctrl for the physics step starting ``s`` seconds into the control interval (an array of
-        ``s`` (n, 1) gives n rows).
+    def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, n_sub: int, h: float) -> np.ndarray:
+        """(n_sub, nu) ctrl for the physics steps of a control interval (step ``k`` starts ``k h``
+        seconds into it).
 
         The actuators compute ``kp * (ctrl - q) - kd * qdot`` with the damping implicit (on the
         step's end velocity), so this ctrl gives exactly ``tau`` while the body follows the
         trajectory the controller predicted (``q0 + v0 s + qacc s^2 / 2``) and a PD correction
-        towards it otherwise.
+        towards it otherwise. (Compiled: :func:`~physmodpo_plugins.trackers._wbc_kernels.predicted_ctrl_kernel`.)
         """
-        d = self.ctrl.act_dof
-        a = qacc[d]
-        q_pred = q0 + v0 * s + 0.5 * a * s * s
-        v_next = v0 + a * (s + h)
-        return q_pred + (tau + kd * v_next) / kp
+        from ._wbc_kernels import predicted_ctrl_kernel
+
+        return predicted_ctrl_kernel(q0, v0, np.ascontiguousarray(tau, dtype=np.float64), qacc[self.ctrl.act_dof],
+                                     kp, kd, float(h), int(n_sub))
 
 
 def reference_wrench_residual(embodiment, reference, params: WBCParams | None = None) -> np.ndarray:
@@ -592,7 +597,7 @@ class _MujocoPlant:
 
         q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
         h = self.model.opt.timestep
-        ctrl = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, h * np.arange(n_sub)[:, None], h)
+        ctrl = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, n_sub, h)
         for k in range(n_sub):
             data.ctrl[:] = ctrl[k]
             if k == 0 and self.split:
