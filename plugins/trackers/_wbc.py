@@ -37,7 +37,7 @@ from scipy.optimize import nnls
 from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
 
-from ._wbc_kernels import bounded_qp_kernel, contact_rows_kernel, force_stage, schur_stage
+from ._wbc_kernels import bounded_qp_kernel, contact_rows_kernel, desired_qacc_kernel, force_stage, schur_stage
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CONSTRAINT_REG"]
 
@@ -179,7 +179,6 @@ class WholeBodyController:
         kt = gains.target_freq
         self.kp_t, self.kd_t = kt ** 2, 2 * gains.damping_ratio * kt
         self.w_diag = np.r_[np.full(6, gains.w_root), np.full(self.nv - 6, gains.w_joint)]
-        self._a = np.zeros(self.nv)
         self._qtmp, self._qrel = np.zeros(4), np.zeros(4)
         self._rel, self._err = np.zeros(9), np.zeros(3)
         self._warm: dict = {}
@@ -264,18 +263,14 @@ class WholeBodyController:
         reference) are turned into the current root frame by ``R^T R_ref``.
         """
         mj = self.mj
-        q, v = data.qpos, data.qvel
-        a = self._a
-        a[:3] = a_ref[:3] + self.kp_r * (q_ref[:3] - q[:3]) + self.kd_r * (v_ref[:3] - v[:3])
+        q = data.qpos
         quat_ref = q_ref[3:7] / np.sqrt(q_ref[3:7] @ q_ref[3:7])
         mj.mju_negQuat(self._qtmp, q[3:7])
         mj.mju_mulQuat(self._qrel, self._qtmp, quat_ref)  # q^-1 q_ref: the reference root in the root frame
         mj.mju_quat2Mat(self._rel, self._qrel)
-        rel = self._rel.reshape(3, 3)
         mj.mju_subQuat(self._err, quat_ref, q[3:7])
-        a[3:6] = rel @ a_ref[3:6] + self.kp_r * self._err + self.kd_r * (rel @ v_ref[3:6] - v[3:6])
-        a[6:] = a_ref[6:] + self.kp_j * (q_ref[7:] - q[7:]) + self.kd_j * (v_ref[6:] - v[6:])
-        return a.copy()
+        return desired_qacc_kernel(q, data.qvel, q_ref, v_ref, a_ref, self._rel.reshape(3, 3), self._err,
+                                   float(self.kp_r), float(self.kd_r), float(self.kp_j), float(self.kd_j))
 
     def _kkt(self, H, E):
         """KKT matrix of min 0.5 x'Hx - g'x subject to E x = e."""

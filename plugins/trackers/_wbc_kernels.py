@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel", "warm_up"]
+__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel", "desired_qacc_kernel",
+           "warm_up"]
 
 
 @njit(cache=True)
@@ -366,6 +367,8 @@ def warm_up() -> None:
                     np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
                     np.ones(nv - 6), 3, 1e5)
     bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
+    desired_qacc_kernel(np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)], np.zeros(nv), np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)],
+                        np.zeros(nv), np.zeros(nv), np.eye(3), np.zeros(3), 64.0, 16.0, 144.0, 24.0)
     predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
                           np.ones(nv - 6), 0.002, 8)
 
@@ -383,3 +386,21 @@ def predicted_ctrl_kernel(q0, v0, tau, a, kp, kd, h, n_sub):
             v_next = v0[j] + a[j] * (s + h)
             out[k, j] = q_pred + (tau[j] + kd[j] * v_next) / kp[j]
     return out
+
+
+@njit(cache=True)
+def desired_qacc_kernel(q, v, q_ref, v_ref, a_ref, rel, err, kp_r, kd_r, kp_j, kd_j):
+    """PD + feedforward accelerations in qvel coordinates, given the reference root's rotation in
+    the root frame ``rel`` (3, 3) and the root's orientation error ``err`` (3,); see
+    :meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController.desired_qacc`."""
+    nv = len(v)
+    a = np.empty(nv)
+    for i in range(3):
+        a[i] = a_ref[i] + kp_r * (q_ref[i] - q[i]) + kd_r * (v_ref[i] - v[i])
+    for i in range(3):
+        ra = rel[i, 0] * a_ref[3] + rel[i, 1] * a_ref[4] + rel[i, 2] * a_ref[5]
+        rv = rel[i, 0] * v_ref[3] + rel[i, 1] * v_ref[4] + rel[i, 2] * v_ref[5]
+        a[3 + i] = ra + kp_r * err[i] + kd_r * (rv - v[3 + i])
+    for i in range(6, nv):
+        a[i] = a_ref[i] + kp_j * (q_ref[i + 1] - q[i + 1]) + kd_j * (v_ref[i] - v[i])
+    return a
