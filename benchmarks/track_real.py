@@ -70,22 +70,34 @@ def _row(label, results, feet, fps):
             f"{np.mean(jerk_t):>8.0f} {np.mean(jerk_r):>8.0f}")
 
 
-def _raw_step_seconds(tracker, emb, seconds: float) -> float:
-    """Wall time of the raw physics of ``seconds`` on the tracker's model (standing, floor contacts)."""
-    import mujoco
+class _RawStepper:
+    """The raw physics of the tracker's model (standing, floor contacts), timed per clip right after
+    the clip is tracked, so that both measurements see the machine in the same state (a single raw
+    run after all the tracking drifted by up to 30% against it on a shared machine)."""
 
-    from physmodpo_plugins.trackers.mujoco_wbc import prepare_model
+    def __init__(self, tracker, emb):
+        import mujoco
 
-    model, _, _ = prepare_model(emb, tracker.params)
-    data = mujoco.MjData(model)
-    data.qpos[:] = emb.rest_qpos()
-    mujoco.mj_forward(model, data)
-    data.ctrl[:] = data.qpos[[model.jnt_qposadr[model.actuator_trnid[k, 0]] for k in range(model.nu)]]
-    n = int(round(seconds / model.opt.timestep))
-    t0 = time.perf_counter()
-    for _ in range(n):
-        mujoco.mj_step(model, data)
-    return time.perf_counter() - t0
+        from physmodpo_plugins.trackers.mujoco_wbc import prepare_model
+
+        self.mj = mujoco
+        self.model, _, _ = prepare_model(emb, tracker.params)
+        self.data = mujoco.MjData(self.model)
+        self.rest = emb.rest_qpos()
+        self.hold = [self.model.jnt_qposadr[self.model.actuator_trnid[k, 0]] for k in range(self.model.nu)]
+
+    def seconds(self, simulated: float) -> float:
+        """Wall time of ``simulated`` seconds of raw ``mj_step`` from the rest pose."""
+        mj, model, data = self.mj, self.model, self.data
+        mj.mj_resetData(model, data)
+        data.qpos[:] = self.rest
+        mj.mj_forward(model, data)
+        data.ctrl[:] = data.qpos[self.hold]
+        n = int(round(simulated / model.opt.timestep))
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mj.mj_step(model, data)
+        return time.perf_counter() - t0
 
 
 def _variants(m):
@@ -163,7 +175,8 @@ def main(argv=None) -> int:
         emb = reg.create("embodiment", name, {})
         feet = _feet(emb)
         groups: dict[str, list] = collections.defaultdict(list)
-        wall = tracked = ctrl = 0.0
+        wall = tracked = ctrl = raw = 0.0
+        stepper = _RawStepper(tracker, emb)
         for i, (motion, label) in enumerate(clips):
             if (name, i) not in retargeted:
                 retargeted[(name, i)] = emb.retarget(motion)
@@ -176,6 +189,7 @@ def main(argv=None) -> int:
             r = tracker.track(ref, emb)
             wall += time.perf_counter() - t0
             tracked += r.motion.n_frames / ref.fps
+            raw += stepper.seconds(r.motion.n_frames / ref.fps)
             ctrl += float(r.info.get("controller_seconds", 0.0))
             acro = any(a in label for a in ACROBATIC)
             groups[("acrobatic: " if acro else "") + label].append(r)
@@ -190,7 +204,6 @@ def main(argv=None) -> int:
             print(_row("ALL non-acrobatic", normal, feet, 30.0))
         if acro:
             print(_row("ALL acrobatic", acro, feet, 30.0))
-        raw = _raw_step_seconds(tracker, emb, min(tracked, 20.0)) * (tracked / min(tracked, 20.0))
         speed_rows.append((f"{tname}/{name}", tracked, wall, raw, ctrl))
         print()
 
@@ -200,7 +213,7 @@ def main(argv=None) -> int:
     for name, tracked, wall, raw, ctrl in speed_rows:
         print(f"{name:<26} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f} "
               f"{ctrl:>13.1f}")
-    print("(raw mj_step: the MuJoCo model at the tracker's physics rate, standing on the floor; for PyBullet\n"
+    print("(raw mj_step: the MuJoCo model at the tracker's physics rate, standing on the floor, timed after each clip; for PyBullet\n"
           " trackers the ratio is still against MuJoCo's raw step, the physical limit of the cheaper engine;\n"
           " controller s: the part of the wall time spent computing torques)")
     for name, (seconds, frames) in retarget_time.items():
