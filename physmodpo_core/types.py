@@ -129,6 +129,18 @@ class Motion:
     def replace(self, **changes: Any) -> "Motion":
         return replace(self, **changes)
 
+    def translated(self, offset: np.ndarray) -> "Motion":
+        """The motion moved by ``offset`` ((3,) or (T, 3), metres); its forward kinematics is this
+        motion's moved along (computed once more only if this motion's was never needed)."""
+        offset = np.broadcast_to(np.asarray(offset, dtype=np.float64), self.root_pos.shape)
+        out = replace(self, root_pos=self.root_pos + offset)
+        if "_fk" in self.__dict__:
+            pos, glob = self._fk
+            pos = pos + offset[:, None, :]
+            pos.setflags(write=False)
+            out.__dict__["_fk"] = (pos, glob)
+        return out
+
     def slice(self, start: int, stop: int | None = None) -> "Motion":
         sl = slice(start, stop)
         return replace(self, root_pos=self.root_pos[sl], rotations=self.rotations[sl],

@@ -101,6 +101,19 @@ def test_motion_validation():
     assert not m.positions.flags.writeable
 
 
+def test_translated_motion_reuses_and_matches_forward_kinematics():
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(12, 24, 4))
+    m = Motion(smpl_skeleton(), 30, rng.normal(size=(12, 3)), q)
+    offset = rng.normal(size=(12, 3))
+    fresh = m.replace(root_pos=m.root_pos + offset)
+    for moved in (m.translated(offset), (m.positions, m.translated(offset))[1]):  # FK not yet computed, then computed
+        np.testing.assert_allclose(moved.positions, fresh.positions, atol=1e-12)
+        np.testing.assert_allclose(moved.world_rotations, fresh.world_rotations, atol=1e-12)
+        assert not moved.positions.flags.writeable
+    np.testing.assert_allclose(m.translated(np.array([0.0, 0.0, 0.1])).positions[..., 2], m.positions[..., 2] + 0.1)
+
+
 def test_resample_keeps_time_span():
     t = np.arange(121) / 120.0
     root = np.stack([t, np.zeros_like(t), np.ones_like(t)], -1)

@@ -246,6 +246,11 @@ class SMPLEmbodiment(PyBulletAccess):
                 hinges.append(h)
         self.joint_names = tuple(names)
         self.dof_slices = slices
+        # joints grouped by hinge order: one Euler conversion per group instead of one per joint
+        groups: dict = {}
+        for j, n in enumerate(skel.joint_names[1:], start=1):
+            groups.setdefault(self.hinge_order[n], []).append((j, list(range(slices[n].start, slices[n].stop))))
+        self._order_groups = [(o, np.array([j for j, _ in g]), np.array([c for _, c in g])) for o, g in groups.items()]
         self.joint_limits = np.array([h.range for h in hinges])
         self.torque_limits = np.array([h.torque for h in hinges])
         kp = 2.0 * self.torque_limits
@@ -334,8 +339,8 @@ class SMPLEmbodiment(PyBulletAccess):
         qpos = np.zeros((motion.n_frames, self.nq))
         qpos[:, :3] = motion.root_pos
         qpos[:, 3:7] = quat_canonical(motion.rotations[:, 0])
-        for j, n in enumerate(self.skeleton.joint_names[1:], start=1):
-            qpos[:, self.dof_slices[n]] = matrix_to_euler(rot[:, j], self.hinge_order[n])
+        for order, joints, cols in self._order_groups:
+            qpos[:, cols] = matrix_to_euler(rot[:, joints], order)
         return qpos
 
     def qpos_to_motion(self, qpos, fps: float):
@@ -350,8 +355,8 @@ class SMPLEmbodiment(PyBulletAccess):
             raise ValueError(f"qpos must have {self.nq} columns, got {qpos.shape}")
         rot = np.zeros((qpos.shape[0], self.skeleton.n_joints, 4))
         rot[:, 0] = quat_normalize(qpos[:, 3:7])
-        for j, n in enumerate(self.skeleton.joint_names[1:], start=1):
-            rot[:, j] = matrix_to_quat(euler_to_matrix(qpos[:, self.dof_slices[n]], self.hinge_order[n]))
+        for order, joints, cols in self._order_groups:
+            rot[:, joints] = matrix_to_quat(euler_to_matrix(qpos[:, cols], order))
         return Motion(self.skeleton, fps, qpos[:, :3], rot)
 
     def retarget(self, motion):

@@ -231,7 +231,7 @@ class _Episode:
             self.ref_contact |= foot_contacts_from_reference(heights, speeds, params.landing_height,
                                                              params.landing_speed)
         # the cleaned target: planted feet put exactly on the floor frame by frame
-        self.target = reference.replace(root_pos=reference.root_pos + np.c_[
+        self.target = reference.translated(np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s, edge=params.smooth_edge)
         if params.release_height > 0:
