@@ -39,7 +39,7 @@ from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
 
 from ._wbc_kernels import bounded_qp_kernel, contact_rows_kernel, desired_qacc_kernel, force_stage, schur_stage
 
-__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CONSTRAINT_REG"]
+__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "CONSTRAINT_REG"]
 
 #: Regularisation of the equality constraints in the KKT solves (dynamics rows and no-slip contact
 #: rows): ``E x - e = -CONSTRAINT_REG * multipliers``. Three sole points per rigid foot give nine
@@ -133,6 +133,37 @@ def _rotvec(r: np.ndarray) -> np.ndarray:
     return quat_to_axis_angle(matrix_to_quat(r))
 
 
+class Contacts:
+    """The points the body may push on, as arrays: ``bodies`` (n,) body ids, ``points`` (n, 3) world
+    positions, ``heights`` (n,) how far each is above the floor (brought down onto it).
+
+    Iterates as ``(body, point, height)`` tuples; :meth:`WholeBodyController.solve` also takes a
+    list of such tuples (``height`` optional).
+    """
+
+    __slots__ = ("bodies", "points", "heights")
+
+    def __init__(self, bodies, points, heights=None):
+        self.bodies = np.asarray(bodies, dtype=np.int64).reshape(-1)
+        self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        self.heights = np.zeros(len(self.bodies)) if heights is None else np.asarray(heights, dtype=np.float64)
+
+    @classmethod
+    def of(cls, contacts) -> "Contacts":
+        """``contacts`` as :class:`Contacts` (a list of ``(body, point[, height])`` tuples, or already one)."""
+        if isinstance(contacts, cls):
+            return contacts
+        contacts = list(contacts)
+        return cls([c[0] for c in contacts], np.array([c[1] for c in contacts]).reshape(-1, 3),
+                   [c[2] if len(c) > 2 else 0.0 for c in contacts])
+
+    def __len__(self) -> int:
+        return len(self.bodies)
+
+    def __iter__(self):
+        return zip(self.bodies.tolist(), self.points, self.heights.tolist())
+
+
 class WholeBodyController:
     """Computes joint torques for one control step; see the module docstring.
 
@@ -223,7 +254,7 @@ class WholeBodyController:
         ang_ref, ang_rate_ref = com_ref[3], com_ref[4]
         g = 9.81
         a_c[2] = max(a_c[2], -0.8 * g)
-        pts = np.array([c[1] for c in contacts])
+        pts = contacts.points
         height = max(c[2] - pts[:, 2].mean(), 0.2)
         cop = c[:2] - height / (g + a_c[2]) * a_c[:2]
         cop_clamped = clamp_to_polygon(cop, pts[:, :2], self.g.cop_margin)
@@ -340,7 +371,7 @@ class WholeBodyController:
         target = a_c.copy()
         target[2] += 9.81
         if self.g.w_angmom > 0:
-            pts = np.array([ct[1] for ct in contacts])
+            pts = contacts.points
             d = self.pyramid.T
             mom = np.cross((pts - c)[:, None, :], d[None, :, :]).reshape(-1, 3).T / self.mass  # (3, nb)
             L = data.subtree_angmom[1]
@@ -349,7 +380,7 @@ class WholeBodyController:
             mom, t_des = self._no_mom, np.zeros(3)
         # warm-started from the previous step's active set on the same contacts (kept per simulation state,
         # so that lookahead rollouts do not change the main loop's path)
-        key = (id(data), tuple(ct[0] for ct in contacts))
+        key = (id(data), tuple(contacts.bodies.tolist()))
         qacc, gen_f, residual, passive = force_stage(
             M, h, np.ascontiguousarray(Hb), np.ascontiguousarray(gb), np.ascontiguousarray(q0),
             np.ascontiguousarray(Q), Jc, self.pyramid, self.mass, target, float(self.g.w_com),
@@ -407,10 +438,9 @@ class WholeBodyController:
         ``Jdot_o v + (Jdot_r v) x r + w x (w x r)`` (far cheaper than a MuJoCo call per point).
         """
         mj, model, nv = self.mj, self.model, self.nv
-        pts = np.array([c[1] for c in contacts])
-        heights = np.array([c[2] if len(c) > 2 else 0.0 for c in contacts])
-        bodies = [c[0] for c in contacts]
-        order = list(dict.fromkeys(bodies))
+        contacts = Contacts.of(contacts)
+        bodies = contacts.bodies
+        order = list(dict.fromkeys(bodies.tolist()))  # each body once, in order of appearance
         slot = {b: i for i, b in enumerate(order)}
         nb_ = len(order)
         JP, JR = np.empty((nb_, 3, nv)), np.empty((nb_, 3, nv))
@@ -418,17 +448,18 @@ class WholeBodyController:
         for i, b in enumerate(order):
             mj.mj_jac(model, data, JP[i], JR[i], data.xpos[b], b)
             mj.mj_jacDot(model, data, JDP[i], JDR[i], data.xpos[b], b)
-        k = np.array([slot[b] for b in bodies])
-        return contact_rows_kernel(JP, JR, JDP, JDR, data.xpos[order], k, pts, data.qvel, heights,
-                                   float(self.g.contact_damping), float(self.g.contact_stiffness))
+        k = np.array([slot[b] for b in bodies.tolist()], dtype=np.int64)
+        return contact_rows_kernel(JP, JR, JDP, JDR, data.xpos[order], k, contacts.points, data.qvel,
+                                   contacts.heights, float(self.g.contact_damping), float(self.g.contact_stiffness))
 
     def solve(self, data, q_ref, v_ref, a_ref, contacts, cart_tasks=(), joint_weight=None, com_ref=None,
               orient_tasks=()):
         """One control step. ``data`` must be up to date (mj_forward at the current state).
 
         Args:
-            contacts: (body_id, world point[, height above the floor]) of each contact the body may
-                push on; a point with a positive height is accelerated down onto the floor.
+            contacts: :class:`Contacts`, or (body_id, world point[, height above the floor]) of each
+                contact the body may push on; a point with a positive height is accelerated down
+                onto the floor.
             cart_tasks: (body_id, pos, vel, acc, weight) position targets.
             orient_tasks: (body_id, world rotation (3, 3), world angular velocity, weight) targets.
             joint_weight: optional (nv,) weights replacing the default task weighting.
@@ -440,6 +471,7 @@ class WholeBodyController:
             ``(tau (nu,), qacc (nv,), info dict)``.
         """
         mj, model, nv = self.mj, self.model, self.nv
+        contacts = Contacts.of(contacts)
         _full_inertia(mj, model, data, self.M)
         M = self.M
         h = data.qfrc_bias - data.qfrc_passive

@@ -16,10 +16,10 @@ import numpy as np
 from numba import njit
 
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel", "desired_qacc_kernel",
-           "warm_up"]
+           "sole_contacts_kernel", "warm_up"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cholesky(A, n):
     """Lower Cholesky factor of the leading ``n x n`` block of ``A`` (ok flag, factor)."""
     L = np.zeros((n, n))
@@ -39,7 +39,7 @@ def _cholesky(A, n):
     return True, L
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _chol_solve(L, B):
     """``(L L')^-1 B`` for a lower factor ``L`` and a matrix ``B`` (n, r)."""
     n, r = B.shape
@@ -65,7 +65,7 @@ def _chol_solve(L, B):
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sub_solve(H, g, idx):
     """``-H[idx, idx]^-1 g[idx]`` (ok flag, solution)."""
     m = len(idx)
@@ -81,7 +81,7 @@ def _sub_solve(H, g, idx):
     return True, _chol_solve(L, b)[:, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bounded_qp_kernel(H, g, passive, max_iter):
     """``argmin 0.5 x'Hx + g'x`` over ``x >= 0`` (primal active set started from ``passive``);
     see :func:`~physmodpo_plugins.trackers._wbc.bounded_qp`. Returns ``(x, passive)``.
@@ -140,7 +140,7 @@ def bounded_qp_kernel(H, g, passive, max_iter):
     return x, P
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
     """Accelerations affine in the friction-pyramid coefficients: ``qacc = q0 + Q beta``, and the
     tracking cost ``0.5 beta' Hb beta + gb' beta`` (constant dropped).
@@ -207,7 +207,7 @@ def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
     return True, q0, Z @ G6, Hb, gb
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pyramid_forces(pyramid, beta, nc):
     """(3 nc,) world contact forces of the pyramid coefficients ``beta``."""
     f = np.zeros(3 * nc)
@@ -220,7 +220,7 @@ def _pyramid_forces(pyramid, beta, nc):
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_des, w_angmom, force_reg,
                 warm, act, lim, passes, w_limit):
     """The balance task added to the cost in ``beta``, the bounded QP over ``beta >= 0``, and the
@@ -304,7 +304,7 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
     return qacc, gen_f, residual, passive
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_rows_kernel(JP, JR, JDP, JDR, origins, k, pts, v, heights, damping, stiffness):
     """(3 n, nv) point Jacobians and (3 n,) no-slip right-hand sides of ``n`` contact points.
 
@@ -367,13 +367,15 @@ def warm_up() -> None:
                     np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
                     np.ones(nv - 6), 3, 1e5)
     bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
+    sole_contacts_kernel(rng.normal(size=(3, 3)), rng.normal(size=(3, 9)), np.arange(1, 3), rng.normal(size=(2, 4, 3)),
+                         np.ones(2, np.bool_), np.ones((2, 4), np.bool_), 0.01, np.zeros(2, np.bool_))
     desired_qacc_kernel(np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)], np.zeros(nv), np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)],
                         np.zeros(nv), np.zeros(nv), np.eye(3), np.zeros(3), 64.0, 16.0, 144.0, 24.0)
     predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
                           np.ones(nv - 6), 0.002, 8)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def predicted_ctrl_kernel(q0, v0, tau, a, kp, kd, h, n_sub):
     """(n_sub, nu) actuator ctrl for each physics step of a control interval; see
     :meth:`~physmodpo_plugins.trackers.mujoco_wbc._Episode.predicted_ctrl`."""
@@ -388,7 +390,7 @@ def predicted_ctrl_kernel(q0, v0, tau, a, kp, kd, h, n_sub):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def desired_qacc_kernel(q, v, q_ref, v_ref, a_ref, rel, err, kp_r, kd_r, kp_j, kd_j):
     """PD + feedforward accelerations in qvel coordinates, given the reference root's rotation in
     the root frame ``rel`` (3, 3) and the root's orientation error ``err`` (3,); see
@@ -404,3 +406,59 @@ def desired_qacc_kernel(q, v, q_ref, v_ref, a_ref, rel, err, kp_r, kd_r, kp_j, k
     for i in range(6, nv):
         a[i] = a_ref[i] + kp_j * (q_ref[i + 1] - q[i + 1]) + kd_j * (v_ref[i] - v[i])
     return a
+
+
+@njit(cache=True, error_model="numpy")
+def sole_contacts_kernel(xpos, xmat, feet, sole, planted, down, touch_distance, touching):
+    """Sole corners of the planted feet that touch the floor, those marked ``down`` (F, P) (a foot
+    with none marked: its lowest corner(s)); see
+    :meth:`~physmodpo_plugins.trackers.mujoco_wbc._Episode._sole_contacts`.
+
+    A planted foot touches when a corner is within ``touch_distance`` of the floor or ``touching``
+    (F,) says so (MuJoCo's floor contacts, looked up by the caller). Returns ``(bodies, points,
+    heights, undecided)``: ``undecided`` is True when a planted foot is above ``touch_distance``
+    and ``touching`` was not given (all False); the caller looks it up and calls again.
+    """
+    nf, npt = sole.shape[0], sole.shape[1]
+    pts = np.empty((nf, npt, 3))
+    low = np.empty(nf)
+    keep = np.zeros(nf, np.bool_)
+    undecided = False
+    for f in range(nf):
+        b = feet[f]
+        lo = np.inf
+        for p in range(npt):
+            for i in range(3):
+                pts[f, p, i] = xpos[b, i] + (xmat[b, 3 * i] * sole[f, p, 0] + xmat[b, 3 * i + 1] * sole[f, p, 1]
+                                             + xmat[b, 3 * i + 2] * sole[f, p, 2])
+            lo = min(lo, pts[f, p, 2])
+        low[f] = lo
+        if planted[f]:
+            if lo <= touch_distance or touching[f]:
+                keep[f] = True
+            elif not touching.any():
+                undecided = True
+    n = 0
+    sel = np.zeros((nf, npt), np.bool_)
+    for f in range(nf):
+        if not keep[f]:
+            continue
+        some = False
+        for p in range(npt):
+            some = some or down[f, p]
+        for p in range(npt):
+            sel[f, p] = down[f, p] if some else pts[f, p, 2] <= low[f] + 1e-9
+            if sel[f, p]:
+                n += 1
+    bodies = np.empty(n, np.int64)
+    points = np.empty((n, 3))
+    heights = np.empty(n)
+    k = 0
+    for f in range(nf):
+        for p in range(npt):
+            if sel[f, p]:
+                bodies[k] = feet[f]
+                points[k] = pts[f, p]
+                heights[k] = max(pts[f, p, 2], 0.0)
+                k += 1
+    return bodies, points, heights, undecided

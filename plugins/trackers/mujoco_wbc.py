@@ -260,6 +260,9 @@ class _Episode:
         self.foot_index = {b: k for k, b in enumerate(self.ctrl.feet)}
         self._feet_arr = np.asarray(self.ctrl.feet, dtype=np.int64)
         self._sole_stack = np.stack(self.ctrl.sole)  # (F, P, 3): the same number of sole corners on every foot
+        self._all_feet = np.ones(len(self.ctrl.feet), bool)
+        self._no_feet = np.zeros(len(self.ctrl.feet), bool)
+        self._all_corners = np.ones(self._sole_stack.shape[:2], bool)
         self.ref_heights = ref_pos[..., 2]
         # masked mode: controlled targets
         self.targets = None
@@ -359,8 +362,11 @@ class _Episode:
                 errs.append(np.linalg.norm(data.xpos[bid] - tgt[f]))
         return float(np.mean(errs)) if errs else 0.0
 
-    def contacts(self, data, t: float) -> list[tuple[int, np.ndarray]]:
-        """The simulator's floor contacts on feet that the reference has planted: (body, point)."""
+    def contacts(self, data, t: float) -> "Contacts":
+        """The points the feet the reference has planted may push on (see :meth:`_sole_contacts`; with
+        ``sole_contacts`` off, the simulator's floor contacts on those feet)."""
+        from ._wbc import Contacts
+
         frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
         out = []
         model = self.model
@@ -376,38 +382,34 @@ class _Episode:
             k = self.foot_index.get(b)
             if k is not None and (self.ref_contact[frame, k] or not self.p.contacts_from_reference):
                 out.append((b, np.array(c.pos)))
-        return out
+        return Contacts.of(out)
 
     def _sole_contacts(self, data, frame: int):
-        """Sole corners of the feet that touch the floor, those the reference has down: (body, point, height).
+        """Sole corners of the feet that touch the floor, those the reference has down (:class:`Contacts`).
 
         A foot touches when MuJoCo reports a floor contact on it or a sole corner is within
         ``touch_distance`` of the floor. Corners still above the floor are brought down onto it,
         so a foot that lands on an edge is turned flat (or onto the reference's edge) under load
         and the support polygon is the reference's, not a single corner.
         """
+        from ._wbc import Contacts
+        from ._wbc_kernels import sole_contacts_kernel
+
         feet = self._feet_arr
-        R = data.xmat[feet].reshape(-1, 3, 3)
-        pts = data.xpos[feet][:, None, :] + np.einsum("fpj,fij->fpi", self._sole_stack, R)  # (F, P, 3)
-        z = pts[..., 2]
-        low = z.min(1)
-        keep = self.ref_contact[frame] if self.p.contacts_from_reference else np.ones(len(feet), bool)
-        keep = keep & (low <= self.p.touch_distance)
-        lifted = np.flatnonzero(~keep & (self.ref_contact[frame] if self.p.contacts_from_reference else True))
-        if len(lifted):  # above touch_distance: a foot touches if MuJoCo reports a floor contact on it
-            touching = set(self.floor_contact_bodies(data).tolist())
-            for k in lifted:
-                keep[k] = int(feet[k]) in touching
-        if not keep.any():
-            return []
-        down = self.sole_down[frame] if self.p.contacts_from_reference else np.ones(z.shape, bool)
-        none = ~down.any(1)
-        if none.any():  # no corner of the reference's down: the lowest one(s)
-            down = down.copy()
-            down[none] = z[none] <= low[none, None] + 1e-9
-        f, q = np.nonzero(down & keep[:, None])
-        sel = pts[f, q]
-        return list(zip(feet[f].tolist(), sel, np.maximum(sel[:, 2], 0.0).tolist()))
+        planted = self.ref_contact[frame] if self.p.contacts_from_reference else self._all_feet
+        down = self.sole_down[frame] if self.p.contacts_from_reference else self._all_corners
+        touching = self._no_feet
+        for _ in range(2):
+            bodies, pts, heights, undecided = sole_contacts_kernel(data.xpos, data.xmat, feet, self._sole_stack,
+                                                                   planted, down, float(self.p.touch_distance),
+                                                                   touching)
+            if not undecided:
+                break
+            # a planted foot above touch_distance touches if MuJoCo reports a floor contact on it
+            touching = np.isin(feet, self.floor_contact_bodies(data))
+            if not touching.any():
+                break
+        return Contacts(bodies, pts, heights)
 
     def floor_contact_bodies(self, data) -> np.ndarray:
         """Bodies of the geoms in contact with the floor, one entry per contact."""
@@ -431,7 +433,7 @@ class _Episode:
         if self.p.w_foot_orientation <= 0:
             return []
         frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
-        touching = {c[0] for c in contacts}
+        touching = set(contacts.bodies.tolist())
         return [(b, self.foot_rot[k][frame], self.foot_omega[k][frame], self.p.w_foot_orientation)
                 for k, b in enumerate(self.ctrl.feet) if b in touching and self.ref_contact[frame, k]]
 
@@ -459,7 +461,7 @@ class _Episode:
         """Cartesian tasks: swing feet (shifted by capture-point stepping and a plan's ``shift``) and,
         in masked mode, the controlled targets."""
         tasks = []
-        supporting = {c[0] for c in contacts}
+        supporting = set(contacts.bodies.tolist())
         off = self.step_offset(data, t) if len(supporting) < len(self.ctrl.feet) else np.zeros(3)
         if shift is not None:
             off = off + shift
