@@ -163,7 +163,8 @@ def foot_contacts_from_reference(sole_heights: np.ndarray, sole_speeds: np.ndarr
 
 def body_position_error(sim_positions: np.ndarray, ref_positions: np.ndarray) -> np.ndarray:
     """Per-frame mean over bodies of the global position error (PHC style), metres."""
-    return np.linalg.norm(np.asarray(sim_positions) - np.asarray(ref_positions), axis=-1).mean(-1)
+    d = np.asarray(sim_positions) - np.asarray(ref_positions)
+    return np.sqrt(np.add.reduce(d * d, axis=-1)).mean(-1)  # np.linalg.norm(d, axis=-1), without its overhead
 
 
 @dataclass
@@ -188,9 +189,10 @@ class FailureMonitor:
 
     def check_state(self, qpos: np.ndarray, qvel: np.ndarray, frame: int) -> bool:
         """False (with ``reason``) on NaN or divergence."""
-        if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
+        vmax, pmax = np.abs(qvel).max(), np.abs(qpos).max()  # NaN or inf anywhere makes its maximum so
+        if not (np.isfinite(vmax) and np.isfinite(pmax)):
             return self._fail("nan", frame)
-        if np.abs(qvel).max() > 1e3 or np.abs(qpos[:3]).max() > 1e3:
+        if vmax > 1e3 or np.abs(qpos[:3]).max() > 1e3:
             return self._fail("divergence", frame)
         return True
 
