@@ -161,12 +161,13 @@ def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
     e0[:6] = -h[:6]
     e0[6:] = bc
     gq = W * a_des + g_extra
-    # H^-1 [E' gq]: diagonal part, then the Woodbury correction for the task rows
-    rhs = np.empty((nv, m_eq + 1))
-    rhs[:, :m_eq] = E.T
-    rhs[:, m_eq] = gq
+    # [Y u] = H^-1 [E' gq]: the diagonal part, then the Woodbury correction for the task rows
     winv = 1.0 / W
-    sol = rhs * winv.reshape(nv, 1)
+    sol = np.empty((nv, m_eq + 1))
+    for i in range(nv):
+        for j in range(m_eq):
+            sol[i, j] = E[j, i] * winv[i]
+        sol[i, m_eq] = gq[i] * winv[i]
     k = U.shape[0]
     if k:
         UD = U * winv.reshape(1, nv)  # U D^-1
@@ -179,8 +180,7 @@ def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
         sol = sol - UD.T @ _chol_solve(Lc, U @ sol)
     Y = np.ascontiguousarray(sol[:, :m_eq])
     u = np.ascontiguousarray(sol[:, m_eq])
-    EY = E @ Y
-    S = EY.copy()
+    S = E @ Y
     for i in range(m_eq):
         S[i, i] += reg
     ok, Ls = _cholesky(S, m_eq)
@@ -192,7 +192,7 @@ def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
         rhs_s[i, 1 + i] = 1.0
     sol_s = _chol_solve(Ls, rhs_s)
     lam0 = np.ascontiguousarray(sol_s[:, 0])
-    S6 = np.ascontiguousarray(sol_s[:, 1:])
+    S6 = np.ascontiguousarray(sol_s[:, 1:])  # the first six columns of S^-1
     q0 = u - Y @ lam0
     Z = Y @ S6  # (nv, 6): accelerations per unit root wrench from the contacts
     G6 = np.empty((6, nb))  # root wrench per unit pyramid coefficient
@@ -201,9 +201,11 @@ def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
             for e in range(4):
                 G6[r, 4 * c + e] = (Jc[3 * c, r] * pyramid[0, e] + Jc[3 * c + 1, r] * pyramid[1, e]
                                     + Jc[3 * c + 2, r] * pyramid[2, e])
-    ZHZ = S6.T @ (EY @ S6)
+    # the tracking cost in beta: with E Y = S - reg I and S S6 = [I6; 0],
+    # S6' E Y S6 = S6[:6]' - reg S6' S6 and E Y lam0 = (E u - e0) - reg lam0
+    ZHZ = np.ascontiguousarray(S6[:6, :].T) - reg * (S6.T @ S6)
     Hb = G6.T @ (ZHZ @ G6)
-    gb = -(G6.T @ (S6.T @ (EY @ lam0)))
+    gb = -(G6.T @ (S6.T @ (rhs_s[:, 0] - reg * lam0)))
     return True, q0, Z @ G6, Hb, gb
 
 
@@ -233,13 +235,16 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
     nc = Jc.shape[0] // 3
     nb = 4 * nc
     nv = M.shape[0]
-    P = np.empty((3, nb))  # total contact force per unit coefficient, over the mass
-    for c in range(nc):
-        for i in range(3):
-            for e in range(4):
-                P[i, 4 * c + e] = pyramid[i, e] / mass
-    Hb = Hb + w_com * (P.T @ P)
-    gb = gb - w_com * (P.T @ target)
+    # the balance task: total contact force over the mass P beta, P = [pyramid ... pyramid] / mass,
+    # so P'P and P'target repeat one 4 x 4 block and one 4-vector over the contacts
+    pp = (pyramid.T @ pyramid) / (mass * mass)
+    pt = (pyramid.T @ target) / mass
+    Hb = Hb.copy()
+    gb = gb.copy()
+    for a in range(nb):
+        gb[a] -= w_com * pt[a % 4]
+        for b in range(nb):
+            Hb[a, b] += w_com * pp[a % 4, b % 4]
     if w_angmom > 0:
         Hb = Hb + w_angmom * (mom.T @ mom)
         gb = gb - w_angmom * (mom.T @ t_des)
@@ -254,17 +259,18 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
         Hs[i, i] += force_reg + 1e-9 * (tr + nb * force_reg) / nb
     start = warm.copy() if len(warm) == nb else np.ones(nb, np.bool_)
     x, passive = bounded_qp_kernel(Hs, gs, start, 3 * nb + 10)
+    beta = m * x
+    qacc = q0 + Q @ beta
+    gen_f = Jc.T @ _pyramid_forces(pyramid, beta, nc)
     if passes > 0:
-        # torques of the solution, and only where one exceeds its limit the penalised re-solves
-        Ma = np.ascontiguousarray(M[act])
-        beta = m * x
-        gen = Jc.T @ _pyramid_forces(pyramid, beta, nc)
-        tau = Ma @ (q0 + Q @ beta) + h[act] - gen[act]
+        # the torques of the solution; only where one exceeds its limit, the penalised re-solves
+        tau_full = M @ qacc + h - gen_f
         over = False
         for i in range(len(act)):
-            if abs(tau[i]) >= (1.0 - 1e-6) * lim[i]:
+            if abs(tau_full[act[i]]) >= (1.0 - 1e-6) * lim[i]:
                 over = True
         if over:
+            Ma = np.ascontiguousarray(M[act])
             Gc = np.empty((nv, nb))  # generalised forces of the pyramid edges
             for c in range(nc):
                 for e in range(4):
@@ -294,12 +300,19 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
                 Hs += w_limit * (rows.T @ rows)
                 gs += w_limit * (rows.T @ dev)
                 x, passive = bounded_qp_kernel(Hs, gs, passive, 3 * nb + 10)
-    beta = m * x
+            beta = m * x
+            qacc = q0 + Q @ beta
+            gen_f = Jc.T @ _pyramid_forces(pyramid, beta, nc)
     if not np.all(np.isfinite(beta)):
         beta = np.zeros(nb)
-    qacc = q0 + Q @ beta
-    gen_f = Jc.T @ _pyramid_forces(pyramid, beta, nc)
-    resid = P @ beta - target
+        qacc = q0.copy()
+        gen_f = np.zeros(nv)
+    resid = np.zeros(3)  # the total force's miss: P beta - target
+    for c in range(nc):
+        for i in range(3):
+            for e in range(4):
+                resid[i] += pyramid[i, e] * beta[4 * c + e] / mass
+    resid -= target
     residual = mass * np.sqrt(resid @ resid)
     return qacc, gen_f, residual, passive
 
