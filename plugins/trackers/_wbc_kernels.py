@@ -1,13 +1,17 @@
-"""Compiled (numba) numerical core of the whole-body controller's joint QP.
+"""Compiled (numba) numerical core of the whole-body controller and its episode loop.
 
 The controller's QP is small (tens of variables) and solved at every control step, so in
 NumPy its cost was mostly the interpreter's: about a hundred array calls per step, each
 costing more than its arithmetic. These kernels do the same algebra in compiled loops and
-BLAS products; :class:`~physmodpo_plugins.trackers._wbc.WholeBodyController` documents the
-method, and the tests hold the kernels to the dense KKT solve and to scipy's NNLS.
+BLAS products: the joint QP (:func:`schur_stage`, :func:`force_stage`, :func:`bounded_qp_kernel`),
+the contact rows, the sole contacts, the desired accelerations and the actuators' predicted
+ctrl. :class:`~physmodpo_plugins.trackers._wbc.WholeBodyController` documents the method; the
+tests hold the kernels to the dense KKT solve, to scipy's NNLS and to MuJoCo's point Jacobians.
 
-Compiled on first use and cached next to this file (``cache=True``), so later processes
-load them in a fraction of a second.
+Compiled on first use and cached next to this file (``cache=True``): ``scripts/setup.sh``
+compiles them once (:func:`warm_up`, about 20 s), later processes load them in a fraction of
+a second. Every kernel is compiled for one set of argument types (float64 C-order arrays,
+int64 indices); the callers convert to those, so that no call compiles a second version.
 """
 
 from __future__ import annotations
@@ -15,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel", "desired_qacc_kernel",
-           "sole_contacts_kernel", "warm_up"]
+__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel",
+           "desired_qacc_kernel", "sole_contacts_kernel", "warm_up"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -361,33 +365,6 @@ def contact_rows_kernel(JP, JR, JDP, JDR, origins, k, pts, v, heights, damping, 
     return Jc, rhs
 
 
-def warm_up() -> None:
-    """Compiles every kernel (into numba's cache) on a small problem with the controller's argument
-    types, so that the first tracked motion does not wait for the compiler (``scripts/setup.sh``)."""
-    nv, nc = 8, 2
-    rng = np.random.default_rng(0)
-    A = rng.normal(size=(nv, nv))
-    M = A @ A.T + nv * np.eye(nv)
-    pyramid = np.abs(rng.normal(size=(3, 4)))
-    Jc = rng.normal(size=(3 * nc, nv))
-    J3 = np.ascontiguousarray(rng.normal(size=(1, 3, nv)))
-    Jc2, bc = contact_rows_kernel(J3, J3.copy(), J3.copy(), J3.copy(), np.zeros((1, 3)), np.zeros(nc, np.int64),
-                                  rng.normal(size=(nc, 3)), rng.normal(size=nv), np.array([0.0, 0.01]), 20.0, 100.0)
-    for U in (np.zeros((0, nv)), rng.normal(size=(3, nv))):
-        ok, q0, Q, Hb, gb = schur_stage(M, rng.normal(size=nv), rng.normal(size=nv), np.ones(nv), U,
-                                        np.zeros(nv), Jc, bc, pyramid, 1e-3)
-        force_stage(M, rng.normal(size=nv), Hb, gb, q0, Q, Jc, pyramid, 10.0, np.array([0.0, 0.0, 9.81]), 100.0,
-                    np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
-                    np.ones(nv - 6), 3, 1e5)
-    bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
-    sole_contacts_kernel(rng.normal(size=(3, 3)), rng.normal(size=(3, 9)), np.arange(1, 3), rng.normal(size=(2, 4, 3)),
-                         np.ones(2, np.bool_), np.ones((2, 4), np.bool_), 0.01, np.zeros(2, np.bool_))
-    desired_qacc_kernel(np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)], np.zeros(nv), np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)],
-                        np.zeros(nv), np.zeros(nv), np.eye(3), np.zeros(3), 64.0, 16.0, 144.0, 24.0)
-    predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
-                          np.ones(nv - 6), 0.002, 8)
-
-
 @njit(cache=True, error_model="numpy")
 def predicted_ctrl_kernel(q0, v0, tau, a, kp, kd, h, n_sub):
     """(n_sub, nu) actuator ctrl for each physics step of a control interval; see
@@ -475,3 +452,31 @@ def sole_contacts_kernel(xpos, xmat, feet, sole, planted, down, touch_distance, 
                 heights[k] = max(pts[f, p, 2], 0.0)
                 k += 1
     return bodies, points, heights, undecided
+
+
+def warm_up() -> None:
+    """Compiles every kernel (into numba's cache) on a small problem with the controller's argument
+    types, so that the first tracked motion does not wait for the compiler (``scripts/setup.sh``)."""
+    nv, nc = 8, 2
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(nv, nv))
+    M = A @ A.T + nv * np.eye(nv)
+    pyramid = np.abs(rng.normal(size=(3, 4)))
+    Jc = rng.normal(size=(3 * nc, nv))
+    J3 = np.ascontiguousarray(rng.normal(size=(1, 3, nv)))
+    Jc2, bc = contact_rows_kernel(J3, J3.copy(), J3.copy(), J3.copy(), np.zeros((1, 3)), np.zeros(nc, np.int64),
+                                  rng.normal(size=(nc, 3)), rng.normal(size=nv), np.array([0.0, 0.01]), 20.0, 100.0)
+    for U in (np.zeros((0, nv)), rng.normal(size=(3, nv))):
+        ok, q0, Q, Hb, gb = schur_stage(M, rng.normal(size=nv), rng.normal(size=nv), np.ones(nv), U,
+                                        np.zeros(nv), Jc, bc, pyramid, 1e-3)
+        force_stage(M, rng.normal(size=nv), Hb, gb, q0, Q, Jc, pyramid, 10.0, np.array([0.0, 0.0, 9.81]), 100.0,
+                    np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
+                    np.ones(nv - 6), 3, 1e5)
+    bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
+    sole_contacts_kernel(rng.normal(size=(3, 3)), rng.normal(size=(3, 9)), np.arange(1, 3), rng.normal(size=(2, 4, 3)),
+                         np.ones(2, np.bool_), np.ones((2, 4), np.bool_), 0.01, np.zeros(2, np.bool_))
+    qpos = np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)]
+    desired_qacc_kernel(qpos, np.zeros(nv), qpos.copy(), np.zeros(nv), np.zeros(nv), np.eye(3), np.zeros(3),
+                        64.0, 16.0, 144.0, 24.0)
+    predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
+                          np.ones(nv - 6), 0.002, 8)
