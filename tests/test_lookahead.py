@@ -48,7 +48,7 @@ def test_one_sample_is_the_reactive_controller(smpl, walk):
 def test_lookahead_keeps_a_walk_the_reactive_controller_loses(smpl, walk):
     reactive = _track({}, walk, smpl)
     assert not reactive.success  # if this starts passing, pick a harder clip: the test must compare
-    params = {"lookahead_samples": 8, "lookahead_every": 0.1}
+    params = {"lookahead_samples": 8, "lookahead_every": 0.1, "lookahead_horizon": 0.8}  # the shorter, cheaper horizon
     planned = _track(params, walk, smpl)
     assert planned.success, planned.failure_reason
     assert float(np.mean(planned.diagnostics["body_pos_error"])) < 0.10
