@@ -37,7 +37,8 @@ from scipy.optimize import nnls
 from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
 
-from ._wbc_kernels import bounded_qp_kernel, contact_rows_kernel, desired_qacc_kernel, force_stage, schur_stage
+from ._wbc_kernels import (bounded_qp_kernel, contact_rows_kernel, desired_qacc_kernel, edge_columns, force_stage,
+                           schur_stage)
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "CONSTRAINT_REG"]
 
@@ -427,8 +428,7 @@ class WholeBodyController:
 
     def _pyramid_columns(self, Jc: np.ndarray) -> np.ndarray:
         """(nv, 4 nc) generalised forces of the friction-pyramid edges of every contact."""
-        nc = Jc.shape[0] // 3
-        return (Jc.reshape(nc, 3, self.nv).transpose(0, 2, 1) @ self.pyramid).transpose(1, 0, 2).reshape(self.nv, 4 * nc)
+        return edge_columns(Jc, self.pyramid, self.nv)
 
     def _contact_rows(self, data, contacts):
         """(3 nc, nv) point Jacobians of the contacts and (3 nc,) the right-hand side of their no-slip rows.
@@ -506,9 +506,9 @@ class WholeBodyController:
         else:
             qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, U, g_extra, Jc, bc,
                                                        contacts, com_ref)
-        tau_full = M @ qacc + h - gen_f
-        tau = np.minimum(np.maximum(tau_full[self.act_dof], -self.tau_max), self.tau_max)
+        tau_act = (M @ qacc + h - gen_f)[self.act_dof]
+        tau = np.minimum(np.maximum(tau_act, -self.tau_max), self.tau_max)
         info = {"wrench_residual": residual, "n_contacts": len(contacts),
-                "torque_saturation": float(np.max(np.abs(tau_full[self.act_dof]) / self.tau_max)),
+                "torque_saturation": float(np.max(np.abs(tau_act) / self.tau_max)),
                 "contact_force_z": float(gen_f[2]) if G is not None else 0.0}
         return tau, qacc, info

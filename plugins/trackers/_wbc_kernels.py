@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "contact_rows_kernel", "predicted_ctrl_kernel",
-           "desired_qacc_kernel", "sole_contacts_kernel", "warm_up"]
+__all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
+           "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "warm_up"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -199,18 +199,27 @@ def schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, reg):
     S6 = np.ascontiguousarray(sol_s[:, 1:])  # the first six columns of S^-1
     q0 = u - Y @ lam0
     Z = Y @ S6  # (nv, 6): accelerations per unit root wrench from the contacts
-    G6 = np.empty((6, nb))  # root wrench per unit pyramid coefficient
-    for c in range(nc):
-        for r in range(6):
-            for e in range(4):
-                G6[r, 4 * c + e] = (Jc[3 * c, r] * pyramid[0, e] + Jc[3 * c + 1, r] * pyramid[1, e]
-                                    + Jc[3 * c + 2, r] * pyramid[2, e])
+    G6 = edge_columns(Jc, pyramid, 6)  # root wrench per unit pyramid coefficient
     # the tracking cost in beta: with E Y = S - reg I and S S6 = [I6; 0],
     # S6' E Y S6 = S6[:6]' - reg S6' S6 and E Y lam0 = (E u - e0) - reg lam0
     ZHZ = np.ascontiguousarray(S6[:6, :].T) - reg * (S6.T @ S6)
     Hb = G6.T @ (ZHZ @ G6)
     gb = -(G6.T @ (S6.T @ (rhs_s[:, 0] - reg * lam0)))
     return True, q0, Z @ G6, Hb, gb
+
+
+@njit(cache=True, error_model="numpy")
+def edge_columns(Jc, pyramid, n):
+    """(n, 4 nc) the first ``n`` generalised-force rows of each contact's friction-pyramid edges
+    (``J_c' pyramid`` per contact; ``n = 6``: the root wrench, ``n = nv``: all of them)."""
+    nc = Jc.shape[0] // 3
+    G = np.empty((n, 4 * nc))
+    for c in range(nc):
+        for r in range(n):
+            for e in range(4):
+                G[r, 4 * c + e] = (Jc[3 * c, r] * pyramid[0, e] + Jc[3 * c + 1, r] * pyramid[1, e]
+                                   + Jc[3 * c + 2, r] * pyramid[2, e])
+    return G
 
 
 @njit(cache=True, error_model="numpy")
@@ -265,7 +274,8 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
     x, passive = bounded_qp_kernel(Hs, gs, start, 3 * nb + 10)
     beta = m * x
     qacc = q0 + Q @ beta
-    gen_f = Jc.T @ _pyramid_forces(pyramid, beta, nc)
+    forces = _pyramid_forces(pyramid, beta, nc)
+    gen_f = Jc.T @ forces
     if passes > 0:
         # the torques of the solution; only where one exceeds its limit, the penalised re-solves
         tau_full = M @ qacc + h - gen_f
@@ -275,14 +285,8 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
                 over = True
         if over:
             Ma = np.ascontiguousarray(M[act])
-            Gc = np.empty((nv, nb))  # generalised forces of the pyramid edges
-            for c in range(nc):
-                for e in range(4):
-                    for v in range(nv):
-                        Gc[v, 4 * c + e] = (Jc[3 * c, v] * pyramid[0, e] + Jc[3 * c + 1, v] * pyramid[1, e]
-                                            + Jc[3 * c + 2, v] * pyramid[2, e])
             tau0 = Ma @ q0 + h[act]
-            T = m * (Ma @ Q - np.ascontiguousarray(Gc[act]))
+            T = m * (Ma @ Q - np.ascontiguousarray(edge_columns(Jc, pyramid, nv)[act]))
             held = np.zeros(len(act), np.bool_)
             tgt = np.zeros(len(act))
             Hs = Hs.copy()
@@ -306,17 +310,13 @@ def force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, w_com, mom, t_de
                 x, passive = bounded_qp_kernel(Hs, gs, passive, 3 * nb + 10)
             beta = m * x
             qacc = q0 + Q @ beta
-            gen_f = Jc.T @ _pyramid_forces(pyramid, beta, nc)
+            forces = _pyramid_forces(pyramid, beta, nc)
+            gen_f = Jc.T @ forces
     if not np.all(np.isfinite(beta)):
-        beta = np.zeros(nb)
         qacc = q0.copy()
+        forces = np.zeros(3 * nc)
         gen_f = np.zeros(nv)
-    resid = np.zeros(3)  # the total force's miss: P beta - target
-    for c in range(nc):
-        for i in range(3):
-            for e in range(4):
-                resid[i] += pyramid[i, e] * beta[4 * c + e] / mass
-    resid -= target
+    resid = forces.reshape(nc, 3).sum(0) / mass - target  # the total force's miss, over the mass
     residual = mass * np.sqrt(resid @ resid)
     return qacc, gen_f, residual, passive
 
@@ -473,6 +473,7 @@ def warm_up() -> None:
                     np.zeros((3, 0)), np.zeros(3), 0.0, 1e-4, np.zeros(0, np.bool_), np.arange(6, nv),
                     np.ones(nv - 6), 3, 1e5)
     bounded_qp_kernel(M, rng.normal(size=nv), np.ones(nv, np.bool_), 3 * nv + 10)
+    edge_columns(Jc, pyramid, nv)
     sole_contacts_kernel(rng.normal(size=(3, 3)), rng.normal(size=(3, 9)), np.arange(1, 3), rng.normal(size=(2, 4, 3)),
                          np.ones(2, np.bool_), np.ones((2, 4), np.bool_), 0.01, np.zeros(2, np.bool_))
     qpos = np.r_[np.zeros(3), 1.0, np.zeros(nv - 3)]
