@@ -199,11 +199,17 @@ class FailureMonitor:
     def check_pose(self, root_z: float, ref_root_z: float, up: np.ndarray, ref_up: np.ndarray, error: float,
                    bad_contact: str, frame: int) -> bool:
         """False (with ``reason``) on a fall or a tracking error beyond :attr:`max_error`."""
+        return self.check_pose_tilt(root_z, ref_root_z, float(np.arccos(np.clip(np.dot(up, ref_up), -1.0, 1.0))),
+                                    error, bad_contact, frame)
+
+    def check_pose_tilt(self, root_z: float, ref_root_z: float, tilt: float, error: float, bad_contact: str,
+                        frame: int) -> bool:
+        """:meth:`check_pose` given the angle (rad) between the root's up axis and the reference root's."""
         if bad_contact:
             return self._fail(f"fall: {bad_contact} touched the floor", frame)
         if root_z < ref_root_z - self.min_root_height:
             return self._fail("fall: root height", frame)
-        if np.arccos(np.clip(np.dot(up, ref_up), -1.0, 1.0)) > self.max_tilt:
+        if tilt > self.max_tilt:
             return self._fail("fall: orientation", frame)
         if error > self.max_error:
             return self._fail("tracking_error", frame)

@@ -231,3 +231,69 @@ def test_linear_edges_keep_a_moving_body_unbiased_at_the_clip_ends():
         com, _ = ep._reference_centroidal()  # unsmoothed, at the episode's own states
         start[edge] = np.linalg.norm(ep.com_ref.at(0.0)[0] - com[0])
     assert start["linear"] < 0.01 < start["replicate"]
+
+
+def test_frame_check_kernel_agrees_with_the_failure_monitor():
+    """The compiled per-frame check gives the monitor's verdicts: sound, NaN, divergence, and the same
+    body error and tilt as ``body_position_error`` and :meth:`FailureMonitor.check_pose`'s angle."""
+    import mujoco
+
+    from physmodpo_core.tracking import FailureMonitor, body_position_error
+    from physmodpo_plugins.trackers._wbc_kernels import frame_check_kernel
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    model = mujoco.MjModel.from_xml_string(emb.mjcf())
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(5)
+    ids = np.arange(1, model.nbody, dtype=np.int64)
+
+    def up(q):
+        w, x, y, z = q / np.linalg.norm(q)
+        return np.array([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
+
+    for trial in range(5):
+        data.qpos[:] = emb.rest_qpos()
+        data.qpos[3:7] = rng.normal(size=4)
+        data.qpos[7:] += rng.normal(0, 0.3, model.nq - 7)
+        data.qvel[:] = rng.normal(0, 2.0, model.nv)
+        mujoco.mj_forward(model, data)
+        ref_pos = data.xpos[ids] + rng.normal(0, 0.05, (len(ids), 3))
+        ref_quat = rng.normal(size=4)
+        state, err, tilt = frame_check_kernel(data.qpos, data.qvel, data.xpos, ids, ref_pos, ref_quat)
+        assert state == 0
+        assert err == pytest.approx(float(body_position_error(data.xpos[ids], ref_pos)), rel=1e-12)
+        cos = np.clip(up(data.qpos[3:7]) @ up(ref_quat), -1.0, 1.0)
+        assert tilt == pytest.approx(float(np.arccos(cos)), abs=1e-9)
+        assert FailureMonitor().check_pose(0.9, 0.9, up(data.qpos[3:7]), up(ref_quat), err, "", 0) == \
+            FailureMonitor().check_pose_tilt(0.9, 0.9, tilt, err, "", 0)
+    for field, value, expect in (("qvel", np.nan, 1), ("qpos", np.inf, 1), ("qvel", 2e3, 2), ("qpos", 2e3, 2)):
+        q, v = data.qpos.copy(), data.qvel.copy()
+        (v if field == "qvel" else q)[0] = value
+        mon = FailureMonitor()
+        assert mon.check_state(q, v, 3) is False
+        assert frame_check_kernel(q, v, data.xpos, ids, ref_pos, ref_quat)[0] == expect
+        assert mon.reason == ("nan" if expect == 1 else "divergence")
+
+
+def test_reference_lookups_return_fresh_arrays():
+    """The interpolated reference is computed once per time; a caller changing what it got changes nothing."""
+    import mujoco
+
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_core.tracking import Reference
+    from physmodpo_plugins.trackers._wbc import ReferenceBodies
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    model = mujoco.MjModel.from_xml_string(emb.mjcf())
+    m = load_default("test")[0].slice(0, 20)
+    ref = Reference(emb, model, m)
+    bodies = ReferenceBodies(m.positions[:, :3], m.fps)
+    for t in (0.1, 0.125):  # on a frame, and between frames
+        first = [a.copy() for a in ref.at(t)]
+        for a in ref.at(t):
+            a += 1.0
+        assert all(np.array_equal(a, b) for a, b in zip(ref.at(t), first))
+        first = [a.copy() for a in bodies.at(t)]
+        for a in bodies.at(t):
+            a += 1.0
+        assert all(np.array_equal(a, b) for a, b in zip(bodies.at(t), first))

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
-           "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "warm_up"]
+           "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -454,6 +454,46 @@ def sole_contacts_kernel(xpos, xmat, feet, sole, planted, down, touch_distance, 
     return bodies, points, heights, undecided
 
 
+@njit(cache=True, error_model="numpy")
+def _up_z(quat):
+    """The z axis of the (w, x, y, z) quaternion's rotation, in the world frame."""
+    n = np.sqrt(quat[0] * quat[0] + quat[1] * quat[1] + quat[2] * quat[2] + quat[3] * quat[3])
+    w, x, y, z = quat[0] / n, quat[1] / n, quat[2] / n, quat[3] / n
+    return 2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True, error_model="numpy")
+def frame_check_kernel(qpos, qvel, xpos, body_ids, ref_pos, ref_quat):
+    """The per-frame failure measures of a simulated state; see
+    :meth:`~physmodpo_plugins.trackers.mujoco_wbc._Episode.check`.
+
+    Returns ``(state, error, tilt)``: ``state`` 0 for a sound state, 1 for NaN or inf anywhere
+    in ``qpos``/``qvel``, 2 for divergence (a speed above 1e3 or a root coordinate beyond 1e3 m);
+    ``error`` the mean distance of the bodies ``body_ids`` from ``ref_pos`` (J, 3), m; ``tilt``
+    the angle between the root's up axis and the reference root's (quaternion ``ref_quat``), rad.
+    """
+    vmax = 0.0
+    for i in range(len(qvel)):
+        a = abs(qvel[i])
+        if not np.isfinite(a):
+            return 1, np.nan, np.nan
+        vmax = max(vmax, a)
+    for i in range(len(qpos)):
+        if not np.isfinite(qpos[i]):
+            return 1, np.nan, np.nan
+    if vmax > 1e3 or abs(qpos[0]) > 1e3 or abs(qpos[1]) > 1e3 or abs(qpos[2]) > 1e3:
+        return 2, np.nan, np.nan
+    total = 0.0
+    for j in range(len(body_ids)):
+        b = body_ids[j]
+        d0, d1, d2 = xpos[b, 0] - ref_pos[j, 0], xpos[b, 1] - ref_pos[j, 1], xpos[b, 2] - ref_pos[j, 2]
+        total += np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    u0, u1, u2 = _up_z(qpos[3:7])
+    r0, r1, r2 = _up_z(ref_quat)
+    c = min(max(u0 * r0 + u1 * r1 + u2 * r2, -1.0), 1.0)
+    return 0, total / len(body_ids), np.arccos(c)
+
+
 def warm_up() -> None:
     """Compiles every kernel (into numba's cache) on a small problem with the controller's argument
     types, so that the first tracked motion does not wait for the compiler (``scripts/setup.sh``)."""
@@ -481,3 +521,5 @@ def warm_up() -> None:
                         64.0, 16.0, 144.0, 24.0)
     predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
                           np.ones(nv - 6), 0.002, 8)
+    frame_check_kernel(qpos, np.zeros(nv), rng.normal(size=(3, 3)), np.arange(3, dtype=np.int64),
+                       rng.normal(size=(3, 3)), qpos[3:7].copy())

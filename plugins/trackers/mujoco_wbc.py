@@ -187,12 +187,6 @@ def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_fr
     return np.clip(gaussian_smooth(off[:, None], smooth_frames)[:, 0], -limit, limit)
 
 
-def _up_axis(quat: np.ndarray) -> np.ndarray:
-    """The body's z axis in the world frame, from its (w, x, y, z) quaternion."""
-    w, x, y, z = quat / np.sqrt(quat @ quat)
-    return np.array([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
-
-
 class _Episode:
     """State shared by the MuJoCo and PyBullet episode loops (simulator-neutral parts)."""
 
@@ -265,6 +259,8 @@ class _Episode:
         self._no_feet = np.zeros(len(self.ctrl.feet), bool)
         self._all_corners = np.ones(self._sole_stack.shape[:2], bool)
         self.ref_heights = ref_pos[..., 2]
+        self._body_ids = np.asarray(self.body_ids, dtype=np.int64)
+        self._ref_positions = np.ascontiguousarray(ref_pos, dtype=np.float64)
         # masked mode: controlled targets
         self.targets = None
         if params.masked:
@@ -492,15 +488,22 @@ class _Episode:
         return float(body_position_error(data.xpos[self.body_ids], self.motion.positions[frame]))
 
     def check(self, data, frame: int, t: float) -> tuple[bool, float]:
-        """Failure checks at a frame time; returns (ok, body error)."""
-        if not self.monitor.check_state(data.qpos, data.qvel, frame):
-            return False, float("nan")
-        err = self.body_error(data, frame)
+        """Failure checks at a frame time; returns (ok, body error).
+
+        The same checks as :meth:`FailureMonitor.check_state` and :meth:`FailureMonitor.check_pose`
+        in that order, their measures computed in one compiled call (:func:`frame_check_kernel`).
+        """
+        from ._wbc_kernels import frame_check_kernel
+
         q_ref, _, _ = self.ref.at(t)
-        up, ref_up = _up_axis(data.qpos[3:7]), _up_axis(q_ref[3:7])
+        state, err, tilt = frame_check_kernel(data.qpos, data.qvel, data.xpos, self._body_ids,
+                                              self._ref_positions[frame], q_ref[3:7])
+        if state:
+            self.monitor._fail("nan" if state == 1 else "divergence", frame)
+            return False, float("nan")
         check_err = self.control_error(data, t) if self.p.masked else err
-        ok = self.monitor.check_pose(float(data.qpos[2]), float(q_ref[2]), up, ref_up, check_err,
-                                     self.bad_contact(data, frame), frame)
+        ok = self.monitor.check_pose_tilt(float(data.qpos[2]), float(q_ref[2]), tilt, check_err,
+                                          self.bad_contact(data, frame), frame)
         return ok, err
 
     def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, n_sub: int, h: float) -> np.ndarray:
