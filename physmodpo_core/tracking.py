@@ -114,23 +114,33 @@ class Reference:
             acc[0], acc[-1] = acc[1], acc[-2]
         self.qpos, self.qvel, self.qacc = q, v, acc
         self.duration = (n - 1) / self.fps
+        self._at: dict = {}  # t -> (qpos, qvel, qacc): a tracker asks for the same times again (checks, rollouts)
 
     @property
     def n_frames(self) -> int:
         return self.qpos.shape[0]
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(qpos, qvel, qacc) at time ``t`` seconds (clamped to the clip); the root quaternion by slerp."""
-        n = self.qpos.shape[0]
-        u = min(max(t * self.fps, 0.0), n - 1.0)
-        i0 = int(u)
-        w = u - i0
-        if w < 1e-12 or i0 + 1 >= n:
-            return self.qpos[i0].copy(), self.qvel[i0].copy(), self.qacc[i0].copy()
-        i1 = i0 + 1
-        q = (1 - w) * self.qpos[i0] + w * self.qpos[i1]
-        q[3:7] = _slerp(self.qpos[i0, 3:7], self.qpos[i1, 3:7], w)
-        return q, (1 - w) * self.qvel[i0] + w * self.qvel[i1], (1 - w) * self.qacc[i0] + w * self.qacc[i1]
+        """(qpos, qvel, qacc) at time ``t`` seconds (clamped to the clip); the root quaternion by slerp.
+
+        Fresh arrays on every call (the interpolation of each time is computed once and kept)."""
+        hit = self._at.get(t)
+        if hit is None:
+            n = self.qpos.shape[0]
+            u = min(max(t * self.fps, 0.0), n - 1.0)
+            i0 = int(u)
+            w = u - i0
+            if w < 1e-12 or i0 + 1 >= n:
+                hit = self.qpos[i0], self.qvel[i0], self.qacc[i0]
+            else:
+                i1 = i0 + 1
+                q = (1 - w) * self.qpos[i0] + w * self.qpos[i1]
+                q[3:7] = _slerp(self.qpos[i0, 3:7], self.qpos[i1, 3:7], w)
+                hit = q, (1 - w) * self.qvel[i0] + w * self.qvel[i1], (1 - w) * self.qacc[i0] + w * self.qacc[i1]
+            if len(self._at) >= 8192:
+                self._at.clear()
+            self._at[t] = hit
+        return hit[0].copy(), hit[1].copy(), hit[2].copy()
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, w: float) -> np.ndarray:

@@ -92,17 +92,24 @@ class ReferenceBodies:
         self.vel = np.gradient(p, axis=0) * fps if len(p) > 1 else np.zeros_like(p)
         self.acc = np.gradient(self.vel, axis=0) * fps if len(p) > 1 else np.zeros_like(p)
         self._stack = np.stack([self.pos, self.vel, self.acc], 1)  # (T, 3, ...)
+        self._at: dict = {}  # t -> interpolated (3, ...): the same times come again (checks, rollouts)
 
     def at(self, t: float):
-        """(pos, vel, acc) at time ``t`` seconds, linearly interpolated (clamped to the clip)."""
-        n = self._stack.shape[0]
-        u = min(max(t * self.fps, 0.0), n - 1.0)
-        i0 = int(u)
-        w = u - i0
-        if w < 1e-12 or i0 + 1 >= n:
-            out = self._stack[i0].copy()
-        else:
-            out = (1 - w) * self._stack[i0] + w * self._stack[i0 + 1]
+        """(pos, vel, acc) at time ``t`` seconds, linearly interpolated (clamped to the clip); fresh arrays."""
+        hit = self._at.get(t)
+        if hit is None:
+            n = self._stack.shape[0]
+            u = min(max(t * self.fps, 0.0), n - 1.0)
+            i0 = int(u)
+            w = u - i0
+            if w < 1e-12 or i0 + 1 >= n:
+                hit = self._stack[i0]
+            else:
+                hit = (1 - w) * self._stack[i0] + w * self._stack[i0 + 1]
+            if len(self._at) >= 8192:
+                self._at.clear()
+            self._at[t] = hit
+        out = hit.copy()
         return out[0], out[1], out[2]
 
 
@@ -217,6 +224,7 @@ class WholeBodyController:
         self._no_rows = np.zeros((0, self.nv))  # no Cartesian tasks
         self._no_mom = np.zeros((3, 0))  # no angular-momentum task
         self._no_warm = np.zeros(0, bool)  # no active set to start from
+        self._row_layouts: dict = {}  # contact bodies -> (bodies in order, slot per point, Jacobian buffers)
 
     # ------------------------------------------------------------------ pieces
     def sole_world(self, data, k: int) -> np.ndarray:
@@ -437,18 +445,21 @@ class WholeBodyController:
         a point ``p`` fixed on the body has ``J_p = J_o - [p - o]x J_r`` and bias acceleration
         ``Jdot_o v + (Jdot_r v) x r + w x (w x r)`` (far cheaper than a MuJoCo call per point).
         """
-        mj, model, nv = self.mj, self.model, self.nv
+        mj, model = self.mj, self.model
         contacts = Contacts.of(contacts)
         bodies = contacts.bodies
-        order = list(dict.fromkeys(bodies.tolist()))  # each body once, in order of appearance
-        slot = {b: i for i, b in enumerate(order)}
-        nb_ = len(order)
-        JP, JR = np.empty((nb_, 3, nv)), np.empty((nb_, 3, nv))
-        JDP, JDR = np.empty((nb_, 3, nv)), np.empty((nb_, 3, nv))
+        key = bodies.tobytes()
+        layout = self._row_layouts.get(key)
+        if layout is None:
+            order = list(dict.fromkeys(bodies.tolist()))  # each body once, in order of appearance
+            slot = {b: i for i, b in enumerate(order)}
+            k = np.array([slot[b] for b in bodies.tolist()], dtype=np.int64)
+            layout = self._row_layouts[key] = (order, k, np.empty((4, len(order), 3, self.nv)))
+        order, k, jac = layout
+        JP, JR, JDP, JDR = jac
         for i, b in enumerate(order):
             mj.mj_jac(model, data, JP[i], JR[i], data.xpos[b], b)
             mj.mj_jacDot(model, data, JDP[i], JDR[i], data.xpos[b], b)
-        k = np.array([slot[b] for b in bodies.tolist()], dtype=np.int64)
         return contact_rows_kernel(JP, JR, JDP, JDR, data.xpos[order], k, contacts.points, data.qvel,
                                    contacts.heights, float(self.g.contact_damping), float(self.g.contact_stiffness))
 

@@ -232,7 +232,7 @@ class _Episode:
         if params.release_height > 0:
             # a foot the reference lifts (flat, without a speed yet) is released once it has risen
             # off the cleaned floor: held down, it would fight the reference's knee and hip
-            low = np.stack([self._sole_z(self.target, k).min(-1) for k in range(len(embodiment.feet))], -1)
+            low = np.stack([self._target_sole_z(k).min(-1) for k in range(len(embodiment.feet))], -1)
             self.ref_contact = foot_contacts_from_reference(np.where(self.ref_contact, low, np.inf), speeds,
                                                             params.release_height, np.inf)
         self.sole_down = self._sole_down(params.sole_tolerance)
@@ -295,9 +295,16 @@ class _Episode:
         """
         pos = self.target.positions[:, self.foot_joint[k]].copy()
         if clearance > 0:
-            low = self._sole_z(self.target, k).min(-1)
+            low = self._target_sole_z(k).min(-1)
             pos[:, 2] += np.where(self.ref_contact[:, k], 0.0, np.maximum(clearance - low, 0.0))
         return pos
+
+    def _target_sole_z(self, k: int) -> np.ndarray:
+        """:meth:`_sole_z` of the cleaned target, computed once per foot."""
+        cache = self.__dict__.setdefault("_target_sole", {})
+        if k not in cache:
+            cache[k] = self._sole_z(self.target, k)
+        return cache[k]
 
     def _sole_z(self, motion, k: int) -> np.ndarray:
         """(T, P) heights of foot k's sole corners in ``motion``."""
@@ -309,7 +316,7 @@ class _Episode:
         """(T, F, P) which sole corners of each planted reference foot are down (near its lowest corner)."""
         out = []
         for k in range(len(self.foot_joint)):
-            z = self._sole_z(self.target, k)
+            z = self._target_sole_z(k)
             out.append((z - z.min(-1, keepdims=True) < tol) & self.ref_contact[:, k, None])
         return np.stack(out, 1)
 
