@@ -166,7 +166,8 @@ def _motions_equal(a: Motion, b: Motion) -> bool:
 
 
 def track_results_equal(a: TrackResult, b: TrackResult, *, compare_info: bool = True,
-                        ignore_info: tuple[str, ...] = ("wall_seconds", "controller_seconds")) -> bool:
+                        ignore_info: tuple[str, ...] = ("wall_seconds", "controller_seconds", "physics_seconds",
+                                                        "lookahead_seconds")) -> bool:
     """Exact equality of two results: every array bit for bit, the scalars, and ``info`` as JSON.
 
     Timing entries named in ``ignore_info`` are left out of the ``info`` comparison

@@ -64,3 +64,17 @@ def test_lookahead_rolls_out_in_the_embodiments_own_mujoco_model():
     assert rollout is not synced and rollout is tr._rollout_model(emb, synced)
     assert np.all(synced.dof_armature == 0) and np.all(rollout.dof_armature[6:] > 0)
     assert rollout.opt.timestep == synced.opt.timestep and rollout.nv == synced.nv
+
+
+@pytest.mark.parametrize("tracker", ["mujoco-wbc", "pybullet-wbc"])
+def test_trackers_report_the_time_spent_in_the_simulator(tracker):
+    """``physics_seconds``: the wall time inside the simulator's step functions, a part of the track's
+    wall time and of every control step (what ``benchmarks/track_real.py`` divides the cost by)."""
+    from physmodpo_core.data.dataset import load_default
+
+    reg = get_registry()
+    emb = reg.create("embodiment", "smpl", {})
+    r = reg.create("tracker", tracker, {}).track(load_default("test")[0].slice(0, 8), emb)
+    assert r.success
+    assert 0.0 < r.info["physics_seconds"] < r.info["wall_seconds"]
+    assert r.info["physics_seconds"] + r.info["controller_seconds"] < r.info["wall_seconds"]

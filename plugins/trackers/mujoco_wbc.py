@@ -590,6 +590,7 @@ class _MujocoPlant:
         self.model, self.kp, self.kd = model, kp, kd
         # mj_step2 integrates with Euler or the implicit integrators only (RK4 needs mj_step)
         self.split = int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
+        self.physics_seconds = 0.0  # wall time inside MuJoCo's step functions (the raw simulation)
 
     def reset(self, data, qpos, qvel) -> None:
         data.qpos[:] = qpos
@@ -600,7 +601,9 @@ class _MujocoPlant:
         import mujoco
 
         if self.split:
-            mujoco.mj_step1(self.model, data)
+            t0 = time.perf_counter()
+            mujoco.mj_step1(self.model, data)  # the first half of the interval's first physics step
+            self.physics_seconds += time.perf_counter() - t0
         else:
             mujoco.mj_forward(self.model, data)
 
@@ -611,12 +614,16 @@ class _MujocoPlant:
         q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
         h = self.model.opt.timestep
         ctrl = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, n_sub, h)
+        clock, spent = time.perf_counter, 0.0
         for k in range(n_sub):
             data.ctrl[:] = ctrl[k]
+            t0 = clock()
             if k == 0 and self.split:
                 mujoco.mj_step2(self.model, data)
             else:
                 mujoco.mj_step(self.model, data)
+            spent += clock() - t0
+        self.physics_seconds += spent
 
     def close(self) -> None:
         pass
@@ -830,7 +837,8 @@ class MujocoWBC:
         finally:
             plant.close()
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
-                     "control_steps": step, "reference_limit_clipped": ep.ref.limit_clipped})
+                     "physics_seconds": plant.physics_seconds, "control_steps": step,
+                     "reference_limit_clipped": ep.ref.limit_clipped})
         if planner is not None:
             info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds,
                          "lookahead_pruned_steps": planner.pruned_steps,

@@ -23,6 +23,7 @@ pose did it at once). The controller runs at least at :data:`MIN_CONTROL_HZ` her
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -56,6 +57,7 @@ class _PyBulletPlant:
         self.motor_share = motor_share if bool((masses < LIGHT_LINK_MASS).any()) else 0.0
         self.motor_force = (self.motor_share * self.tau_max).tolist()
         self.tau_cap = (1.0 - self.motor_share) * self.tau_max
+        self.physics_seconds = 0.0  # wall time inside PyBullet's stepSimulation
 
     def reset(self, data, qpos, qvel) -> None:
         self.emb.pybullet_set_qpos(self.client, self.body, qpos, qvel)
@@ -83,7 +85,9 @@ class _PyBulletPlant:
                                             physicsClientId=self.client)
             p.setJointMotorControlArray(self.body, self.joints, p.TORQUE_CONTROL, forces=force,
                                         physicsClientId=self.client)
+            t0 = time.perf_counter()
             p.stepSimulation(physicsClientId=self.client)
+            self.physics_seconds += time.perf_counter() - t0
 
     def close(self) -> None:
         if self.p.isConnected(self.client):
