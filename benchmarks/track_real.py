@@ -11,8 +11,10 @@ Prints four tables:
    against the reference's own; acrobatic clips (DeepMimic backflip, cartwheel, roll, ...)
    apart from the rest;
 2. speed: tracked seconds per wall-clock second on one core, and the ratio of a tracked
-   second's cost to the raw ``mj_step`` cost of the same model and timestep (contacts
-   included: the raw run steps the body standing on the floor), and the retargeting speed;
+   second's cost to the raw simulation of the same model, timestep and contacts: the time the
+   tracker spent in the simulator's step functions (``info["physics_seconds"]``), and two
+   external references timed after each clip, raw ``mj_step`` replayed from the tracked frames'
+   states and the body standing still (fewer contacts); and the retargeting speed;
 3. the project's executor with one worker against two processes on the same clips
    (throughput and whether the results are identical);
 4. implausible input: the same clips with the feet made to skate, the body lifted 10 cm and
@@ -71,9 +73,17 @@ def _row(label, results, feet, fps):
 
 
 class _RawStepper:
-    """The raw physics of the tracker's model (standing, floor contacts), timed per clip right after
-    the clip is tracked, so that both measurements see the machine in the same state (a single raw
-    run after all the tracking drifted by up to 30% against it on a shared machine)."""
+    """Raw physics of the tracker's model at its physics rate outside the tracker, timed per clip right
+    after the clip is tracked, so that both measurements see the machine in the same state (a single
+    raw run after all the tracking drifted by up to 30% against it on a shared machine).
+
+    The main ratio needs neither: the tracker times its own calls into the simulator
+    (``info["physics_seconds"]``), which is the raw simulation of exactly the tracked seconds.
+    These two are external checks on it. :meth:`replay` steps the body from every tracked frame's
+    state for one frame's time under a joint PD holding that pose, so the raw steps meet the floor
+    where the tracked body did. :meth:`standing` steps the body standing still from its rest pose,
+    with fewer contacts; it was this benchmark's first measure.
+    """
 
     def __init__(self, tracker, emb):
         import mujoco
@@ -85,8 +95,9 @@ class _RawStepper:
         self.data = mujoco.MjData(self.model)
         self.rest = emb.rest_qpos()
         self.hold = [self.model.jnt_qposadr[self.model.actuator_trnid[k, 0]] for k in range(self.model.nu)]
+        self.vel = np.zeros(self.model.nv)
 
-    def seconds(self, simulated: float) -> float:
+    def standing(self, simulated: float) -> float:
         """Wall time of ``simulated`` seconds of raw ``mj_step`` from the rest pose."""
         mj, model, data = self.mj, self.model, self.data
         mj.mj_resetData(model, data)
@@ -98,6 +109,29 @@ class _RawStepper:
         for _ in range(n):
             mj.mj_step(model, data)
         return time.perf_counter() - t0
+
+    def replay(self, result) -> float:
+        """Wall time of raw ``mj_step`` over the tracked frames of ``result``: one frame's time from each
+        frame's state (velocity from the next frame), as many steps as the tracked seconds take."""
+        mj, model, data = self.mj, self.model, self.data
+        q = np.asarray(result.motion.extras["qpos"], dtype=np.float64)
+        fps = result.motion.fps
+        per_frame = int(round(1.0 / (fps * model.opt.timestep)))
+        self.vel[:] = 0.0
+        total = 0.0
+        for f in range(len(q)):
+            mj.mj_resetData(model, data)
+            data.qpos[:] = q[f]
+            if f + 1 < len(q):
+                mj.mj_differentiatePos(model, self.vel, 1.0 / fps, q[f], q[f + 1])
+            data.qvel[:] = self.vel
+            data.ctrl[:] = q[f][self.hold]
+            mj.mj_forward(model, data)
+            t0 = time.perf_counter()
+            for _ in range(per_frame):
+                mj.mj_step(model, data)
+            total += time.perf_counter() - t0
+        return total
 
 
 def _variants(m):
@@ -168,6 +202,7 @@ def main(argv=None) -> int:
     clips = _clips(args.split, args.limit, not args.no_deepmimic)
     print(f"{len(clips)} clips ({args.split} split{' + DeepMimic' if not args.no_deepmimic else ''})\n")
     speed_rows = []
+    first_call: dict[str, float] = {}
     retargeted: dict = {}
     retarget_time: dict = collections.defaultdict(lambda: [0.0, 0])  # embodiment -> [seconds, frames]
     for tname, name in [(t, e) for t in args.trackers.split(",") for e in args.embodiments.split(",")]:
@@ -175,8 +210,13 @@ def main(argv=None) -> int:
         emb = reg.create("embodiment", name, {})
         feet = _feet(emb)
         groups: dict[str, list] = collections.defaultdict(list)
-        wall = tracked = ctrl = raw = 0.0
+        wall = tracked = ctrl = raw = standing = physics = 0.0
         stepper = _RawStepper(tracker, emb)
+        # the first track in a process builds the embodiment's model and loads the compiled kernels: timed
+        # apart, so that the speed table shows the cost of a tracked second
+        t0 = time.perf_counter()
+        tracker.track(emb.retarget(clips[0][0].slice(0, 10)), emb)
+        first_call[f"{tname}/{name}"] = time.perf_counter() - t0
         for i, (motion, label) in enumerate(clips):
             if (name, i) not in retargeted:
                 retargeted[(name, i)] = emb.retarget(motion)
@@ -189,8 +229,10 @@ def main(argv=None) -> int:
             r = tracker.track(ref, emb)
             wall += time.perf_counter() - t0
             tracked += r.motion.n_frames / ref.fps
-            raw += stepper.seconds(r.motion.n_frames / ref.fps)
+            raw += stepper.replay(r)
+            standing += stepper.standing(r.motion.n_frames / ref.fps)
             ctrl += float(r.info.get("controller_seconds", 0.0))
+            physics += float(r.info.get("physics_seconds", 0.0))
             acro = any(a in label for a in ACROBATIC)
             groups[("acrobatic: " if acro else "") + label].append(r)
         print(f"== {tname} on {name} ==")
@@ -204,18 +246,25 @@ def main(argv=None) -> int:
             print(_row("ALL non-acrobatic", normal, feet, 30.0))
         if acro:
             print(_row("ALL acrobatic", acro, feet, 30.0))
-        speed_rows.append((f"{tname}/{name}", tracked, wall, raw, ctrl))
+        speed_rows.append((f"{tname}/{name}", tracked, wall, physics, raw, standing, ctrl))
         print()
 
     print("== speed (one core) ==")
-    print(f"{'tracker/embodiment':<26} {'tracked s':>10} {'wall s':>8} {'x real time':>12} {'raw mj_step s':>14} "
-          f"{'cost / raw':>11} {'controller s':>13}")
-    for name, tracked, wall, raw, ctrl in speed_rows:
-        print(f"{name:<26} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {raw:>14.2f} {wall / raw:>11.1f} "
-              f"{ctrl:>13.1f}")
-    print("(raw mj_step: the MuJoCo model at the tracker's physics rate, standing on the floor, timed after each clip; for PyBullet\n"
-          " trackers the ratio is still against MuJoCo's raw step, the physical limit of the cheaper engine;\n"
-          " controller s: the part of the wall time spent computing torques)")
+    print(f"{'tracker/embodiment':<26} {'tracked s':>10} {'wall s':>8} {'x real time':>12} {'physics s':>10} "
+          f"{'cost / physics':>15} {'replay s':>9} {'cost / replay':>14} {'standing s':>11} {'cost / standing':>16} "
+          f"{'controller s':>13}")
+    for name, tracked, wall, physics, raw, standing, ctrl in speed_rows:
+        print(f"{name:<26} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>12.1f} {physics:>10.2f} "
+              f"{wall / max(physics, 1e-9):>15.2f} {raw:>9.2f} {wall / raw:>14.2f} {standing:>11.2f} "
+              f"{wall / standing:>16.2f} {ctrl:>13.1f}")
+    print("(physics s: the time the tracker spent inside the simulator's step functions, the raw simulation of the\n"
+          " tracked seconds with their own contacts (for PyBullet: its stepSimulation); replay s: raw mj_step of the same\n"
+          " model and timestep, from every tracked frame's state for one frame's time under a joint PD holding the pose;\n"
+          " standing s: the same model standing still from its rest pose (fewer contacts); replay and standing are timed\n"
+          " after each clip and are MuJoCo's for PyBullet trackers too; controller s: the part of the wall time spent\n"
+          " computing torques)")
+    print("first track in the process (model build, compiled kernels loaded; not in the table): "
+          + ", ".join(f"{k} {v:.2f} s" for k, v in first_call.items()))
     for name, (seconds, frames) in retarget_time.items():
         print(f"retargeting SMPL -> {name} (keypoint IK): {frames / max(seconds, 1e-9):.0f} frames/s "
               f"({frames} frames in {seconds:.1f} s)")
