@@ -241,7 +241,6 @@ class WholeBodyController:
 
     def _com_feedback(self, data, com_ref):
         """The simulated centre of mass, its velocity, and the desired CoM acceleration (reference + PD)."""
-        self.mj.mj_subtreeVel(self.model, data)
         c = data.subtree_com[1].copy()
         self.mj.mj_jacSubtreeCom(self.model, data, self.jacp, 1)
         cd = self.jacp @ data.qvel
@@ -280,6 +279,7 @@ class WholeBodyController:
             f_o, t_o = desired_wrench[:3], R @ desired_wrench[3:6]
             torque = t_o + np.cross(data.xpos[1] - c, f_o)
         else:
+            self.mj.mj_subtreeVel(self.model, data)  # the angular momentum about the centre of mass
             L = data.subtree_angmom[1]
             torque = ang_rate_ref + self.g.angmom_damping * (ang_ref - L)
         # rows: total force, moment about the CoM; columns: the pyramid edges of every contact
@@ -383,6 +383,7 @@ class WholeBodyController:
             pts = contacts.points
             d = self.pyramid.T
             mom = np.cross((pts - c)[:, None, :], d[None, :, :]).reshape(-1, 3).T / self.mass  # (3, nb)
+            self.mj.mj_subtreeVel(self.model, data)  # the angular momentum about the centre of mass
             L = data.subtree_angmom[1]
             t_des = (ang_rate_ref + self.g.angmom_damping * (ang_ref - L)) / self.mass
         else:
