@@ -27,7 +27,7 @@ from .rotations import quat_normalize
 from .types import Condition, Motion, TrackResult
 
 __all__ = ["Reference", "foot_contacts_from_reference", "FailureMonitor", "assemble_result",
-           "body_position_error", "gaussian_smooth", "SMOOTH_EDGES"]
+           "body_position_error", "gaussian_smooth", "SMOOTH_EDGES", "TimeCache", "interpolation_point"]
 
 
 #: the ways :func:`gaussian_smooth` pads the ends of a signal
@@ -114,7 +114,7 @@ class Reference:
             acc[0], acc[-1] = acc[1], acc[-2]
         self.qpos, self.qvel, self.qacc = q, v, acc
         self.duration = (n - 1) / self.fps
-        self._at: dict = {}  # t -> (qpos, qvel, qacc): a tracker asks for the same times again (checks, rollouts)
+        self._at = TimeCache()  # t -> (qpos, qvel, qacc)
 
     @property
     def n_frames(self) -> int:
@@ -126,21 +126,40 @@ class Reference:
         Fresh arrays on every call (the interpolation of each time is computed once and kept)."""
         hit = self._at.get(t)
         if hit is None:
-            n = self.qpos.shape[0]
-            u = min(max(t * self.fps, 0.0), n - 1.0)
-            i0 = int(u)
-            w = u - i0
-            if w < 1e-12 or i0 + 1 >= n:
+            i0, w = interpolation_point(t, self.fps, self.qpos.shape[0])
+            if not w:
                 hit = self.qpos[i0], self.qvel[i0], self.qacc[i0]
             else:
                 i1 = i0 + 1
                 q = (1 - w) * self.qpos[i0] + w * self.qpos[i1]
                 q[3:7] = _slerp(self.qpos[i0, 3:7], self.qpos[i1, 3:7], w)
                 hit = q, (1 - w) * self.qvel[i0] + w * self.qvel[i1], (1 - w) * self.qacc[i0] + w * self.qacc[i1]
-            if len(self._at) >= 8192:
-                self._at.clear()
-            self._at[t] = hit
+            self._at.put(t, hit)
         return hit[0].copy(), hit[1].copy(), hit[2].copy()
+
+
+def interpolation_point(t: float, fps: float, n: int) -> tuple[int, float]:
+    """``(i0, w)``: time ``t`` (clamped to the clip of ``n`` frames) lies ``w`` of the way from frame
+    ``i0`` to the next; ``w`` is exactly 0 on a frame (and at the clip's end)."""
+    u = min(max(t * fps, 0.0), n - 1.0)
+    i0 = int(u)
+    w = u - i0
+    if w < 1e-12 or i0 + 1 >= n:
+        return i0, 0.0
+    return i0, w
+
+
+class TimeCache(dict):
+    """Values kept per time (seconds): a tracker asks for the same times again (the checks, the
+    lookahead's rollouts). Cleared when it holds :attr:`LIMIT` entries, so it stays small."""
+
+    LIMIT = 8192
+
+    def put(self, t: float, value):
+        if len(self) >= self.LIMIT:
+            self.clear()
+        self[t] = value
+        return value
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, w: float) -> np.ndarray:

@@ -36,6 +36,7 @@ from scipy.optimize import nnls
 
 from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
+from physmodpo_core.tracking import TimeCache, interpolation_point
 
 from ._wbc_kernels import (bounded_qp_kernel, contact_rows_kernel, desired_qacc_kernel, edge_columns, force_stage,
                            schur_stage)
@@ -92,23 +93,14 @@ class ReferenceBodies:
         self.vel = np.gradient(p, axis=0) * fps if len(p) > 1 else np.zeros_like(p)
         self.acc = np.gradient(self.vel, axis=0) * fps if len(p) > 1 else np.zeros_like(p)
         self._stack = np.stack([self.pos, self.vel, self.acc], 1)  # (T, 3, ...)
-        self._at: dict = {}  # t -> interpolated (3, ...): the same times come again (checks, rollouts)
+        self._at = TimeCache()  # t -> interpolated (3, ...)
 
     def at(self, t: float):
         """(pos, vel, acc) at time ``t`` seconds, linearly interpolated (clamped to the clip); fresh arrays."""
         hit = self._at.get(t)
         if hit is None:
-            n = self._stack.shape[0]
-            u = min(max(t * self.fps, 0.0), n - 1.0)
-            i0 = int(u)
-            w = u - i0
-            if w < 1e-12 or i0 + 1 >= n:
-                hit = self._stack[i0]
-            else:
-                hit = (1 - w) * self._stack[i0] + w * self._stack[i0 + 1]
-            if len(self._at) >= 8192:
-                self._at.clear()
-            self._at[t] = hit
+            i0, w = interpolation_point(t, self.fps, self._stack.shape[0])
+            hit = self._at.put(t, (1 - w) * self._stack[i0] + w * self._stack[i0 + 1] if w else self._stack[i0])
         out = hit.copy()
         return out[0], out[1], out[2]
 
