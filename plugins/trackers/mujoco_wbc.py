@@ -226,6 +226,7 @@ class _Episode:
             self.ref_contact |= foot_contacts_from_reference(heights, speeds, params.landing_height,
                                                              params.landing_speed)
         # the cleaned target: planted feet put exactly on the floor frame by frame
+        self._target_sole: dict[int, np.ndarray] = {}  # foot -> (T, P) sole-corner heights of the target
         self.target = reference.translated(np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s, edge=params.smooth_edge)
@@ -301,10 +302,9 @@ class _Episode:
 
     def _target_sole_z(self, k: int) -> np.ndarray:
         """:meth:`_sole_z` of the cleaned target, computed once per foot."""
-        cache = self.__dict__.setdefault("_target_sole", {})
-        if k not in cache:
-            cache[k] = self._sole_z(self.target, k)
-        return cache[k]
+        if k not in self._target_sole:
+            self._target_sole[k] = self._sole_z(self.target, k)
+        return self._target_sole[k]
 
     def _sole_z(self, motion, k: int) -> np.ndarray:
         """(T, P) heights of foot k's sole corners in ``motion``."""
