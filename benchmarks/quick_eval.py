@@ -6,7 +6,9 @@
     python benchmarks/quick_eval.py --set lookahead_samples=8         # the tracker with lookahead (about 30x slower)
 
 Acrobatic clips are left out (see ``track_real.ACROBATIC``). Prints one row per content,
-the totals, the failure reasons and the speed (tracked seconds per wall second per process).
+the totals, the failure reasons and the speed (tracked seconds per wall second per process, and
+the tracks' wall time over the time spent in the simulator's step functions; each process's first,
+untimed track builds the model and loads the compiled kernels).
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ def _work(job):
         _STATE["tracker"] = reg.create("tracker", tracker_name, overrides)
         _STATE["emb"] = reg.create("embodiment", emb_name, {})
         _STATE["clips"] = load_default(_STATE.get("split", "test"))
+        # the process's first track builds the model and loads the compiled kernels: untimed
+        first = _STATE["clips"][0].slice(0, 10)
+        _STATE["tracker"].track(_STATE["emb"].retarget(first) if emb_name != "smpl" else first, _STATE["emb"])
     m = _STATE["clips"][i]
     if seconds > 0:
         m = m.slice(0, min(m.n_frames, int(seconds * m.fps) + 1))
@@ -71,7 +76,8 @@ def _work(job):
     wall = time.perf_counter() - t0
     err = r.diagnostics["body_pos_error"]
     return (i, str(m.meta.get("content", "?")), bool(r.success), float(np.mean(err)), float(np.max(err)),
-            r.failure_reason, int(r.failure_frame), r.motion.n_frames / m.fps, wall, m.name)
+            r.failure_reason, int(r.failure_frame), r.motion.n_frames / m.fps, wall, m.name,
+            float(r.info.get("physics_seconds", 0.0)))
 
 
 def main(argv=None) -> int:
@@ -123,9 +129,10 @@ def main(argv=None) -> int:
     reasons = collections.Counter(r[5] for r in rows if not r[2])
     if reasons:
         print("failures:", dict(reasons))
-    tracked, wall = sum(r[7] for r in rows), sum(r[8] for r in rows)
+    tracked, wall, physics = sum(r[7] for r in rows), sum(r[8] for r in rows), sum(r[10] for r in rows)
+    ratio = f"; cost {wall / physics:.2f}x the simulator's own time" if physics > 0 else ""
     print(f"speed: {tracked / max(wall, 1e-9):.1f}x real time per process ({tracked:.0f} s tracked, "
-          f"{elapsed:.0f} s elapsed, {args.jobs} job(s))")
+          f"{elapsed:.0f} s elapsed, {args.jobs} job(s){ratio})")
     return 0
 
 
