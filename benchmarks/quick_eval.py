@@ -4,6 +4,7 @@
     python benchmarks/quick_eval.py --set control_hz=120 --jobs 2     # params overrides, two processes
     python benchmarks/quick_eval.py --only walk,run --seconds 4       # some contents, first 4 s of each clip
     python benchmarks/quick_eval.py --set lookahead_samples=8         # the tracker with lookahead (about 30x slower)
+    python benchmarks/quick_eval.py --only run,dash --emb-set torque_scale=3 --set lookahead_samples=8  # a stronger body
 
 Acrobatic clips are left out (see ``track_real.ACROBATIC``). Prints one row per content,
 the totals, the failure reasons and the speed (tracked seconds per wall second per process, and
@@ -52,16 +53,16 @@ _STATE: dict = {}
 
 
 def _work(job):
-    i, tracker_name, emb_name, overrides, seconds, seed = job
+    i, tracker_name, emb_name, overrides, seconds, seed, emb_params = job
     from physmodpo_core import get_registry
     from physmodpo_core.data.dataset import load_default
 
-    key = (tracker_name, emb_name, tuple(sorted(overrides.items())))
+    key = (tracker_name, emb_name, tuple(sorted(overrides.items())), tuple(sorted(emb_params.items())))
     if _STATE.get("key") != key:
         reg = get_registry()
         _STATE["key"] = key
         _STATE["tracker"] = reg.create("tracker", tracker_name, overrides)
-        _STATE["emb"] = reg.create("embodiment", emb_name, {})
+        _STATE["emb"] = reg.create("embodiment", emb_name, emb_params)
         _STATE["clips"] = load_default(_STATE.get("split", "test"))
         # the process's first track builds the model and loads the compiled kernels: untimed
         first = _STATE["clips"][0].slice(0, 10)
@@ -86,6 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--embodiment", default="smpl")
     ap.add_argument("--split", default="test")
     ap.add_argument("--set", action="append", default=[], help="param override key=value (repeatable)")
+    ap.add_argument("--emb-set", action="append", default=[],
+                    help="embodiment param override key=value (repeatable), e.g. torque_scale=2")
     ap.add_argument("--only", default="", help="comma-separated content labels (substring match)")
     ap.add_argument("--seconds", type=float, default=0.0, help="track only the first seconds of each clip")
     ap.add_argument("--jobs", type=int, default=1)
@@ -102,7 +105,15 @@ def main(argv=None) -> int:
     idx = [i for i, m in enumerate(clips)
            if not any(a in str(m.meta.get("content", "")) for a in ACROBATIC)
            and (not only or any(s in str(m.meta.get("content", "")) for s in only))]
-    jobs = [(i, args.tracker, args.embodiment, overrides, args.seconds, args.seed) for i in idx]
+    emb_params = parse_sets(args.emb_set)
+    if emb_params:
+        from physmodpo_core import get_registry
+
+        try:  # a bad name or value fails here, once, not in every worker
+            get_registry().create("embodiment", args.embodiment, emb_params)
+        except Exception as e:
+            raise SystemExit(f"--emb-set: {e}")
+    jobs = [(i, args.tracker, args.embodiment, overrides, args.seconds, args.seed, emb_params) for i in idx]
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing as mp
