@@ -1,0 +1,43 @@
+"""The benchmark scripts run and print their tables (tiny runs: one short clip, one process).
+
+The figures themselves are not checked here (they are machine-dependent; see each script's
+docstring); only that the tables and the speed ratios come out and that bad input is refused.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def _run(script: str, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    return subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True,
+                          env=env, timeout=300, cwd=BENCH)
+
+
+def test_track_real_prints_quality_and_speed_tables():
+    r = _run("track_real.py", "--limit", "1", "--no-deepmimic", "--implausible", "0", "--pool", "0")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "== mujoco-wbc on smpl ==" in r.stdout and "ALL non-acrobatic" in r.stdout
+    row = next(line for line in r.stdout.splitlines() if line.startswith("mujoco-wbc/smpl"))
+    numbers = [float(x) for x in row.split()[1:]]
+    tracked, wall, realtime, physics, per_physics, replay, per_replay, standing, per_standing, _ = numbers
+    assert tracked > 0 and realtime > 0 and physics > 0 and replay > 0 and standing > 0
+    assert per_physics > 1 and per_replay > 0 and per_standing > 0  # the tracker costs its physics and more
+    assert "first track in the process" in r.stdout
+
+
+def test_quick_eval_prints_the_table_and_refuses_bad_embodiment_params():
+    r = _run("quick_eval.py", "--only", "bow", "--seconds", "1")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert re.search(r"^ALL\s+2\s+", r.stdout, re.M)
+    assert re.search(r"cost [0-9.]+x the simulator's own time", r.stdout)
+    bad = _run("quick_eval.py", "--only", "bow", "--emb-set", "no_such_param=1")
+    assert bad.returncode != 0
+    assert bad.stderr.strip().splitlines()[-1].startswith("--emb-set:") and "no_such_param" in bad.stderr
