@@ -521,5 +521,7 @@ def warm_up() -> None:
                         64.0, 16.0, 144.0, 24.0)
     predicted_ctrl_kernel(np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.zeros(nv - 6), np.ones(nv - 6),
                           np.ones(nv - 6), 0.002, 8)
-    frame_check_kernel(qpos, np.zeros(nv), rng.normal(size=(3, 3)), np.arange(3, dtype=np.int64),
-                       rng.normal(size=(3, 3)), qpos[3:7].copy())
+    ref_pos = rng.normal(size=(3, 3))
+    ref_pos.setflags(write=False)  # as the tracker passes it: a frame of a motion's read-only positions
+    frame_check_kernel(qpos, np.zeros(nv), rng.normal(size=(3, 3)), np.arange(3, dtype=np.int64), ref_pos,
+                       qpos[3:7].copy())

@@ -208,9 +208,9 @@ class _Episode:
                          torque_limit_passes=params.torque_limit_passes, w_torque_limit=params.w_torque_limit)
         self.ctrl = WholeBodyController(embodiment, model, gains)
         skel = embodiment.skeleton
-        self.body_ids = body_ids(embodiment, model)
+        self.body_ids = np.asarray(body_ids(embodiment, model), dtype=np.int64)
         self.body_slot = {}
-        for j, b in enumerate(self.body_ids):
+        for j, b in enumerate(self.body_ids.tolist()):
             self.body_slot.setdefault(b, j)
         self.foot_joint = [skel.index(f) if f in skel.joint_names else None for f in embodiment.feet]
         # reference foot contacts from the reference's own FK
@@ -260,8 +260,6 @@ class _Episode:
         self._no_feet = np.zeros(len(self.ctrl.feet), bool)
         self._all_corners = np.ones(self._sole_stack.shape[:2], bool)
         self.ref_heights = ref_pos[..., 2]
-        self._body_ids = np.asarray(self.body_ids, dtype=np.int64)
-        self._ref_positions = np.ascontiguousarray(ref_pos, dtype=np.float64)
         # masked mode: controlled targets
         self.targets = None
         if params.masked:
@@ -503,8 +501,8 @@ class _Episode:
         from ._wbc_kernels import frame_check_kernel
 
         q_ref, _, _ = self.ref.at(t)
-        state, err, tilt = frame_check_kernel(data.qpos, data.qvel, data.xpos, self._body_ids,
-                                              self._ref_positions[frame], q_ref[3:7])
+        state, err, tilt = frame_check_kernel(data.qpos, data.qvel, data.xpos, self.body_ids,
+                                              self.motion.positions[frame], q_ref[3:7])
         if state:
             self.monitor._fail("nan" if state == 1 else "divergence", frame)
             return False, float("nan")
