@@ -196,6 +196,12 @@ def body_position_error(sim_positions: np.ndarray, ref_positions: np.ndarray) ->
     return np.sqrt(np.add.reduce(d * d, axis=-1)).mean(-1)  # np.linalg.norm(d, axis=-1), without its overhead
 
 
+#: a state diverged when a generalised speed exceeds this (m/s or rad/s) ...
+DIVERGENCE_SPEED = 1e3
+#: ... or a root coordinate this (m)
+DIVERGENCE_ROOT = 1e3
+
+
 @dataclass
 class FailureMonitor:
     """Ends an episode early, with a reason.
@@ -221,7 +227,7 @@ class FailureMonitor:
         vmax, pmax = np.abs(qvel).max(), np.abs(qpos).max()  # NaN or inf anywhere makes its maximum so
         if not (np.isfinite(vmax) and np.isfinite(pmax)):
             return self._fail("nan", frame)
-        if vmax > 1e3 or np.abs(qpos[:3]).max() > 1e3:
+        if vmax > DIVERGENCE_SPEED or np.abs(qpos[:3]).max() > DIVERGENCE_ROOT:
             return self._fail("divergence", frame)
         return True
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from physmodpo_core.tracking import DIVERGENCE_ROOT, DIVERGENCE_SPEED  # compiled in as constants
+
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up"]
 
@@ -468,7 +470,8 @@ def frame_check_kernel(qpos, qvel, xpos, body_ids, ref_pos, ref_quat):
     :meth:`~physmodpo_plugins.trackers.mujoco_wbc._Episode.check`.
 
     Returns ``(state, error, tilt)``: ``state`` 0 for a sound state, 1 for NaN or inf anywhere
-    in ``qpos``/``qvel``, 2 for divergence (a speed above 1e3 or a root coordinate beyond 1e3 m);
+    in ``qpos``/``qvel``, 2 for divergence (a speed or a root coordinate beyond the
+    :class:`~physmodpo_core.tracking.FailureMonitor`'s limits, ``DIVERGENCE_SPEED`` and ``DIVERGENCE_ROOT``);
     ``error`` the mean distance of the bodies ``body_ids`` from ``ref_pos`` (J, 3), m; ``tilt``
     the angle between the root's up axis and the reference root's (quaternion ``ref_quat``), rad.
     """
@@ -481,7 +484,7 @@ def frame_check_kernel(qpos, qvel, xpos, body_ids, ref_pos, ref_quat):
     for i in range(len(qpos)):
         if not np.isfinite(qpos[i]):
             return 1, np.nan, np.nan
-    if vmax > 1e3 or abs(qpos[0]) > 1e3 or abs(qpos[1]) > 1e3 or abs(qpos[2]) > 1e3:
+    if vmax > DIVERGENCE_SPEED or max(abs(qpos[0]), abs(qpos[1]), abs(qpos[2])) > DIVERGENCE_ROOT:
         return 2, np.nan, np.nan
     total = 0.0
     for j in range(len(body_ids)):
