@@ -382,7 +382,7 @@ class WholeBodyController:
             mom, t_des = self._no_mom, np.zeros(3)
         # warm-started from the previous step's active set on the same contacts (kept per simulation state,
         # so that lookahead rollouts do not change the main loop's path)
-        key = (id(data), tuple(contacts.bodies.tolist()))
+        key = (id(data), contacts.bodies.tobytes())  # the contact set, keyed as in _contact_rows
         qacc, gen_f, residual, passive = force_stage(
             M, h, np.ascontiguousarray(Hb), np.ascontiguousarray(gb), np.ascontiguousarray(q0),
             np.ascontiguousarray(Q), Jc, self.pyramid, self.mass, target, float(self.g.w_com),
