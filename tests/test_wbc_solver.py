@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import nnls
 
 from physmodpo_core import get_registry
-from physmodpo_plugins.trackers._wbc import WholeBodyController, bounded_qp
+from physmodpo_plugins.trackers._wbc import WBCGains, WholeBodyController, bounded_qp
 
 
 def _objective(H, g, x):
@@ -297,3 +297,27 @@ def test_reference_lookups_return_fresh_arrays():
         for a in bodies.at(t):
             a += 1.0
         assert all(np.array_equal(a, b) for a, b in zip(bodies.at(t), first))
+
+
+def test_kernels_calling_mujoco_give_the_bindings_results(monkeypatch):
+    """The kernels that call MuJoCo's C functions directly track bitwise as the same calls through the
+    Python bindings do (the fallback where the library is not found), on SMPL and a robot."""
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.trackers import _wbc_kernels
+
+    assert _wbc_kernels.mujoco_functions() is not None  # found here, so that the compiled calls are what is tested
+    reg = get_registry()
+    clip = load_default("test")[3].slice(0, 24)
+    for name in ("smpl", "unitree-g1"):
+        emb = reg.create("embodiment", name, {})
+        ref = clip if name == "smpl" else emb.retarget(clip)
+        direct = reg.create("tracker", "mujoco-wbc", {}).track(ref, emb)
+        with monkeypatch.context() as m:
+            m.setattr(_wbc_kernels, "_FUNCTIONS", [None])
+            tracker = reg.create("tracker", "mujoco-wbc", {})
+            bound = tracker.track(ref, emb)
+            assert WholeBodyController(emb, tracker._model(emb)[0], WBCGains())._fn is None  # the bindings' path
+        assert direct.motion.n_frames == bound.motion.n_frames > 12
+        assert np.array_equal(direct.motion.positions, bound.motion.positions)
+        assert np.array_equal(direct.diagnostics["body_pos_error"], bound.diagnostics["body_pos_error"])
+

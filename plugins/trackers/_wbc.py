@@ -38,8 +38,9 @@ from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
 from physmodpo_core.tracking import TimeCache, interpolation_point
 
-from ._wbc_kernels import (bounded_qp_kernel, contact_rows_kernel, desired_qacc_kernel, edge_columns, force_stage,
-                           schur_stage)
+from ._wbc_kernels import (bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
+                           desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, mujoco_functions,
+                           schur_stage, torques_kernel)
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "CONSTRAINT_REG"]
 
@@ -149,6 +150,13 @@ class Contacts:
         self.heights = np.zeros(len(self.bodies)) if heights is None else np.asarray(heights, dtype=np.float64)
 
     @classmethod
+    def from_arrays(cls, bodies: np.ndarray, points: np.ndarray, heights: np.ndarray) -> "Contacts":
+        """Contacts from arrays already of the stored kinds ((n,) int64, (n, 3) and (n,) float64), kept as they are."""
+        out = cls.__new__(cls)
+        out.bodies, out.points, out.heights = bodies, points, heights
+        return out
+
+    @classmethod
     def of(cls, contacts) -> "Contacts":
         """``contacts`` as :class:`Contacts` (a list of ``(body, point[, height])`` tuples, or already one)."""
         if isinstance(contacts, cls):
@@ -186,7 +194,7 @@ class WholeBodyController:
         self.tau_max = np.asarray(embodiment.torque_limits, dtype=np.float64)
         # actuator k drives dof act_dof[k]
         self.act_dof = np.array([model.jnt_dofadr[model.actuator_trnid[k, 0]] for k in range(model.nu)], np.int64)
-        self.act_qpos = np.array([model.jnt_qposadr[model.actuator_trnid[k, 0]] for k in range(model.nu)])
+        self.act_qpos = np.array([model.jnt_qposadr[model.actuator_trnid[k, 0]] for k in range(model.nu)], np.int64)
         mu = gains.mu
         basis = []
         for sx, sy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
@@ -217,6 +225,10 @@ class WholeBodyController:
         self._no_mom = np.zeros((3, 0))  # no angular-momentum task
         self._no_warm = np.zeros(0, bool)  # no active set to start from
         self._row_layouts: dict = {}  # contact bodies -> (bodies in order, slot per point, Jacobian buffers)
+        # MuJoCo's C functions for the compiled kernels that call them (None: the same calls through the
+        # Python bindings, with the same results)
+        self._fn = mujoco_functions() if hasattr(model, "_address") else None
+        self._m = model._address if self._fn is not None else 0
 
     # ------------------------------------------------------------------ pieces
     def sole_world(self, data, k: int) -> np.ndarray:
@@ -233,6 +245,9 @@ class WholeBodyController:
 
     def _com_feedback(self, data, com_ref):
         """The simulated centre of mass, its velocity, and the desired CoM acceleration (reference + PD)."""
+        if self._fn is not None:
+            return com_feedback_mj(self._fn, self._m, data._address, data.subtree_com, data.qvel, com_ref[0],
+                                   com_ref[1], com_ref[2], float(self.kp_c), float(self.kd_c))
         c = data.subtree_com[1].copy()
         self.mj.mj_jacSubtreeCom(self.model, data, self.jacp, 1)
         cd = self.jacp @ data.qvel
@@ -294,6 +309,9 @@ class WholeBodyController:
         in the root frame; the reference's angular velocity and acceleration (root frame of the
         reference) are turned into the current root frame by ``R^T R_ref``.
         """
+        if self._fn is not None:
+            return desired_qacc_mj(self._fn, data.qpos, data.qvel, q_ref, v_ref, a_ref, float(self.kp_r),
+                                   float(self.kd_r), float(self.kp_j), float(self.kd_j))
         mj = self.mj
         q = data.qpos
         quat_ref = q_ref[3:7] / np.sqrt(q_ref[3:7] @ q_ref[3:7])
@@ -382,15 +400,15 @@ class WholeBodyController:
             mom, t_des = self._no_mom, np.zeros(3)
         # warm-started from the previous step's active set on the same contacts (kept per simulation state,
         # so that lookahead rollouts do not change the main loop's path)
-        key = (id(data), contacts.bodies.tobytes())  # the contact set, keyed as in _contact_rows
+        key = contacts.bodies.tobytes()  # the contact set, keyed as in _contact_rows
+        kept = self._warm.get(id(data))
         qacc, gen_f, residual, passive = force_stage(
             M, h, np.ascontiguousarray(Hb), np.ascontiguousarray(gb), np.ascontiguousarray(q0),
             np.ascontiguousarray(Q), Jc, self.pyramid, self.mass, target, float(self.g.w_com),
             np.ascontiguousarray(mom), t_des, float(self.g.w_angmom), float(self.g.force_reg),
-            self._warm.get(key, self._no_warm), self.act_dof, self.tau_max, int(self.g.torque_limit_passes),
-            float(self.g.w_torque_limit))
-        self._warm = {k: v for k, v in self._warm.items() if k[0] != id(data)}
-        self._warm[key] = passive
+            kept[1] if kept is not None and kept[0] == key else self._no_warm, self.act_dof, self.tau_max,
+            int(self.g.torque_limit_passes), float(self.g.w_torque_limit))
+        self._warm[id(data)] = (key, passive)  # one active set per simulation state: its latest contact set's
         return qacc, gen_f, residual
 
     def _two_stage(self, data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref):
@@ -447,8 +465,13 @@ class WholeBodyController:
             order = list(dict.fromkeys(bodies.tolist()))  # each body once, in order of appearance
             slot = {b: i for i, b in enumerate(order)}
             k = np.array([slot[b] for b in bodies.tolist()], dtype=np.int64)
-            layout = self._row_layouts[key] = (order, k, np.empty((4, len(order), 3, self.nv)))
-        order, k, jac = layout
+            layout = self._row_layouts[key] = (order, k, np.empty((4, len(order), 3, self.nv)),
+                                               np.array(order, dtype=np.int64))
+        order, k, jac, order_ids = layout
+        if self._fn is not None:
+            return contact_rows_mj(self._fn, self._m, data._address, order_ids, data.xpos, k, contacts.points,
+                                   data.qvel, contacts.heights, float(self.g.contact_damping),
+                                   float(self.g.contact_stiffness))
         JP, JR, JDP, JDR = jac
         for i, b in enumerate(order):
             mj.mj_jac(model, data, JP[i], JR[i], data.xpos[b], b)
@@ -510,9 +533,8 @@ class WholeBodyController:
         else:
             qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, U, g_extra, Jc, bc,
                                                        contacts, com_ref)
-        tau_act = (M @ qacc + h - gen_f)[self.act_dof]
-        tau = np.minimum(np.maximum(tau_act, -self.tau_max), self.tau_max)
-        info = {"wrench_residual": residual, "n_contacts": len(contacts),
-                "torque_saturation": float(np.max(np.abs(tau_act) / self.tau_max)),
+        tau, saturation = torques_kernel(M, np.ascontiguousarray(qacc), h, np.ascontiguousarray(gen_f), self.act_dof,
+                                         self.tau_max)
+        info = {"wrench_residual": residual, "n_contacts": len(contacts), "torque_saturation": float(saturation),
                 "contact_force_z": float(gen_f[2]) if G is not None else 0.0}
         return tau, qacc, info

@@ -5,7 +5,10 @@ NumPy its cost was mostly the interpreter's: about a hundred array calls per ste
 costing more than its arithmetic. These kernels do the same algebra in compiled loops and
 BLAS products: the joint QP (:func:`schur_stage`, :func:`force_stage`, :func:`bounded_qp_kernel`),
 the contact rows, the sole contacts, the desired accelerations and the actuators' predicted
-ctrl. :class:`~physmodpo_plugins.trackers._wbc.WholeBodyController` documents the method; the
+ctrl. The ``*_mj`` kernels also call MuJoCo's own C functions (Jacobians, quaternion algebra,
+centre-of-mass quantities) directly, by their addresses in the library the ``mujoco`` module
+loaded (:func:`mujoco_functions`), instead of each call crossing from Python into the bindings:
+the same functions on the same data, so the same results. :class:`~physmodpo_plugins.trackers._wbc.WholeBodyController` documents the method; the
 tests hold the kernels to the dense KKT solve, to scipy's NNLS and to MuJoCo's point Jacobians.
 
 Compiled on first use and cached next to this file (``cache=True``): ``scripts/setup.sh``
@@ -17,12 +20,100 @@ int64 indices); the callers convert to those, so that no call compiles a second 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from physmodpo_core.tracking import DIVERGENCE_ROOT, DIVERGENCE_SPEED  # compiled in as constants
 
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
-           "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up"]
+           "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
+           "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
+           "torques_kernel", "state_ctrl_kernel"]
+
+
+# ---------------------------------------------------------------------------------------------- MuJoCo's C functions
+#: the MuJoCo C functions the ``*_mj`` kernels call, in the order of :func:`mujoco_functions`'s addresses, with
+#: their arguments: ``p`` a pointer, ``i`` a C int
+MJ_FUNCTIONS = (("mj_jac", "pppppi"), ("mj_jacDot", "pppppi"), ("mju_negQuat", "pp"), ("mju_mulQuat", "ppp"),
+                ("mju_quat2Mat", "pp"), ("mju_subQuat", "ppp"), ("mj_jacSubtreeCom", "pppi"), ("mj_kinematics", "pp"),
+                ("mj_comPos", "pp"), ("mj_comVel", "pp"), ("mj_subtreeVel", "pp"))
+(_JAC, _JACDOT, _NEGQUAT, _MULQUAT, _QUAT2MAT, _SUBQUAT, _JACSUBTREECOM, _KINEMATICS, _COMPOS, _COMVEL,
+ _SUBTREEVEL) = range(len(MJ_FUNCTIONS))
+_FUNCTIONS: list = []  # the addresses, found once per process
+
+
+def mujoco_functions():
+    """(len(MJ_FUNCTIONS),) int64 addresses of MuJoCo's C functions in the library the ``mujoco`` module
+    itself loaded, or None where that library is not found (the callers then make the same calls
+    through the Python bindings, with the same results: the same C functions on the same data).
+
+    The kernels that take them call MuJoCo directly, so that a control step does not cross
+    between Python and C a dozen times; each of those crossings cost more than the call.
+    """
+    if not _FUNCTIONS:
+        _FUNCTIONS.append(_find_functions())
+    return _FUNCTIONS[0]
+
+
+def _find_functions():
+    import ctypes
+    import glob
+    import os
+
+    import mujoco
+
+    here = os.path.dirname(mujoco.__file__)
+    names = [p for pat in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+             for p in sorted(glob.glob(os.path.join(here, pat)))]
+    if not names:
+        return None
+    try:
+        lib = ctypes.CDLL(names[0])
+        lib.mj_version.restype = ctypes.c_int
+        if lib.mj_version() != mujoco.mj_version():  # another build than the bindings': its structs may differ
+            return None
+        return np.array([ctypes.cast(getattr(lib, name), ctypes.c_void_p).value for name, _ in MJ_FUNCTIONS],
+                        dtype=np.int64)
+    except (OSError, AttributeError):
+        return None
+
+
+def _c_caller(spec: str):
+    """An intrinsic ``call(address, (arg, ...))`` that calls the void C function at ``address`` (an
+    integer) with integer arguments, each a pointer (``p``: an address, such as ``a.ctypes.data``)
+    or a C int (``i``), as ``spec`` lists them."""
+
+    @intrinsic
+    def call(typingctx, address, args):
+        if not isinstance(address, types.Integer) or not isinstance(args, types.BaseTuple) or len(args) != len(spec):
+            return None
+
+        def codegen(context, builder, signature, llargs):
+            ptr = ir.IntType(8).as_pointer()
+            fnty = ir.FunctionType(ir.VoidType(), [ptr if c == "p" else ir.IntType(32) for c in spec])
+            fn = builder.inttoptr(llargs[0], fnty.as_pointer())
+            values = []
+            for i, c in enumerate(spec):
+                v = builder.extract_value(llargs[1], i)
+                if c == "p":
+                    values.append(builder.inttoptr(v, ptr))
+                elif v.type.width > 32:
+                    values.append(builder.trunc(v, ir.IntType(32)))
+                else:
+                    values.append(builder.sext(v, ir.IntType(32)) if v.type.width < 32 else v)
+            builder.call(fn, values)
+            return context.get_dummy_value()
+
+        return types.void(address, args), codegen
+
+    return call
+
+
+_call_pppppi = _c_caller("pppppi")
+_call_pp = _c_caller("pp")
+_call_ppp = _c_caller("ppp")
+_call_pppi = _c_caller("pppi")
 
 
 @njit(cache=True, error_model="numpy")
@@ -401,6 +492,87 @@ def desired_qacc_kernel(q, v, q_ref, v_ref, a_ref, rel, err, kp_r, kd_r, kp_j, k
 
 
 @njit(cache=True, error_model="numpy")
+def desired_qacc_mj(fn, q, v, q_ref, v_ref, a_ref, kp_r, kd_r, kp_j, kd_j):
+    """:func:`desired_qacc_kernel` with the root's relative rotation and orientation error from MuJoCo's
+    quaternion functions, called directly (``fn``: :func:`mujoco_functions`); see
+    :meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController.desired_qacc`."""
+    qr = q_ref[3:7]
+    quat_ref = qr / np.sqrt(np.dot(qr, qr))
+    inv, rel4, rel, err = np.empty(4), np.empty(4), np.empty(9), np.empty(3)
+    root = q.ctypes.data + 3 * 8  # q[3:7]
+    _call_pp(fn[_NEGQUAT], (inv.ctypes.data, root))
+    _call_ppp(fn[_MULQUAT], (rel4.ctypes.data, inv.ctypes.data, quat_ref.ctypes.data))  # q^-1 q_ref
+    _call_pp(fn[_QUAT2MAT], (rel.ctypes.data, rel4.ctypes.data))
+    _call_ppp(fn[_SUBQUAT], (err.ctypes.data, quat_ref.ctypes.data, root))
+    return desired_qacc_kernel(q, v, q_ref, v_ref, a_ref, rel.reshape(3, 3), err, kp_r, kd_r, kp_j, kd_j)
+
+
+@njit(cache=True, error_model="numpy")
+def contact_rows_mj(fn, m, d, order, xpos, k, pts, v, heights, damping, stiffness):
+    """:func:`contact_rows_kernel` with each body's origin Jacobians (``mj_jac``, ``mj_jacDot`` at its
+    origin, for the bodies ``order``) computed here; ``m``, ``d``: the addresses of the MuJoCo model and
+    data, ``xpos`` the data's body positions."""
+    nb, nv = len(order), len(v)
+    JP, JR = np.empty((nb, 3, nv)), np.empty((nb, 3, nv))
+    JDP, JDR = np.empty((nb, 3, nv)), np.empty((nb, 3, nv))
+    origins = np.empty((nb, 3))
+    for i in range(nb):
+        b = order[i]
+        point = xpos.ctypes.data + 3 * 8 * b  # xpos[b]
+        _call_pppppi(fn[_JAC], (m, d, JP[i].ctypes.data, JR[i].ctypes.data, point, b))
+        _call_pppppi(fn[_JACDOT], (m, d, JDP[i].ctypes.data, JDR[i].ctypes.data, point, b))
+        origins[i] = xpos[b]
+    return contact_rows_kernel(JP, JR, JDP, JDR, origins, k, pts, v, heights, damping, stiffness)
+
+
+@njit(cache=True, error_model="numpy")
+def com_feedback_mj(fn, m, d, subtree_com, qvel, pos, vel, acc, kp, kd):
+    """The centre of mass (``subtree_com[1]``), its velocity (``mj_jacSubtreeCom`` times ``qvel``) and
+    the desired CoM acceleration ``acc + kp (pos - c) + kd (vel - cd)``; see
+    :meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController._com_feedback`."""
+    jacp = np.empty((3, len(qvel)))
+    _call_pppi(fn[_JACSUBTREECOM], (m, d, jacp.ctypes.data, 1))
+    c = subtree_com[1].copy()
+    cd = np.dot(jacp, qvel)
+    return c, cd, acc + kp * (pos - c) + kd * (vel - cd)
+
+
+@njit(cache=True, error_model="numpy")
+def centroidal_mj(fn, m, d, qpos_d, qvel_d, subtree_com, subtree_angmom, qpos, qvel):
+    """(T, 3) centre of mass and (T, 3) angular momentum about it of the states ``qpos``, ``qvel``
+    (T, nq), (T, nv): each state put into the data (its ``qpos``, ``qvel``), then ``mj_kinematics``,
+    ``mj_comPos``, ``mj_comVel`` and ``mj_subtreeVel``; see
+    :meth:`~physmodpo_plugins.trackers.mujoco_wbc._Episode._reference_centroidal`."""
+    n = qpos.shape[0]
+    com, ang = np.zeros((n, 3)), np.zeros((n, 3))
+    for t in range(n):
+        qpos_d[:] = qpos[t]
+        qvel_d[:] = qvel[t]
+        _call_pp(fn[_KINEMATICS], (m, d))
+        _call_pp(fn[_COMPOS], (m, d))
+        _call_pp(fn[_COMVEL], (m, d))  # subtree_angmom needs the bodies' velocities
+        _call_pp(fn[_SUBTREEVEL], (m, d))
+        com[t] = subtree_com[1]
+        ang[t] = subtree_angmom[1]
+    return com, ang
+
+
+@njit(cache=True, error_model="numpy")
+def torques_kernel(M, qacc, h, gen_f, act, lim):
+    """The actuated joints' torques ``(M qacc + h - gen_f)[act]`` clipped to ``lim``, and the largest
+    share of its limit any of them asked for before the clip."""
+    tau_act = (np.dot(M, qacc) + h - gen_f)[act]
+    return np.minimum(np.maximum(tau_act, -lim), lim), np.max(np.abs(tau_act) / lim)
+
+
+@njit(cache=True, error_model="numpy")
+def state_ctrl_kernel(qpos, qvel, act_qpos, act_dof, tau, qacc, kp, kd, h, n_sub):
+    """:func:`predicted_ctrl_kernel` from the full state: the actuated joints' positions ``qpos[act_qpos]``
+    and velocities ``qvel[act_dof]``, and their predicted accelerations ``qacc[act_dof]``."""
+    return predicted_ctrl_kernel(qpos[act_qpos], qvel[act_dof], tau, qacc[act_dof], kp, kd, h, n_sub)
+
+
+@njit(cache=True, error_model="numpy")
 def sole_contacts_kernel(xpos, xmat, feet, sole, planted, down, touch_distance, touching):
     """Sole corners of the planted feet that touch the floor, those marked ``down`` (F, P) (a foot
     with none marked: its lowest corner(s)); see
@@ -528,3 +700,28 @@ def warm_up() -> None:
     ref_pos.setflags(write=False)  # as the tracker passes it: a frame of a motion's read-only positions
     frame_check_kernel(qpos, np.zeros(nv), rng.normal(size=(3, 3)), np.arange(3, dtype=np.int64), ref_pos,
                        qpos[3:7].copy())
+    state_ctrl_kernel(qpos, np.zeros(nv), np.arange(7, nv + 1), np.arange(6, nv), np.zeros(nv - 6),
+                                       np.zeros(nv), np.ones(nv - 6), np.ones(nv - 6), 0.002, 8)
+    torques_kernel(M, np.zeros(nv), np.zeros(nv), np.zeros(nv), np.arange(6, nv), np.ones(nv - 6))
+    fn = mujoco_functions()
+    if fn is None:
+        return
+    # the kernels that call MuJoCo need a real model and data: a free body with a hinged arm
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body pos="0 0 1"><freejoint/><geom size="0.1" mass="1"/>'
+        '<body pos="0.2 0 0"><joint type="hinge" axis="0 1 0"/><geom size="0.05" mass="0.5"/></body>'
+        '</body></worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    n = model.nv
+    q_ref = data.qpos.copy()
+    desired_qacc_mj(fn, data.qpos, data.qvel, q_ref, np.zeros(n), np.zeros(n), 64.0, 16.0, 144.0, 24.0)
+    contact_rows_mj(fn, model._address, data._address, np.array([1, 2], np.int64), data.xpos, np.zeros(nc, np.int64),
+                    rng.normal(size=(nc, 3)), data.qvel, np.array([0.0, 0.01]), 20.0, 100.0)
+    pos = data.subtree_com[1].copy()
+    com_feedback_mj(fn, model._address, data._address, data.subtree_com, data.qvel, pos, np.zeros(3), np.zeros(3),
+                    36.0, 12.0)
+    centroidal_mj(fn, model._address, data._address, data.qpos, data.qvel, data.subtree_com, data.subtree_angmom,
+                  np.tile(data.qpos, (2, 1)), np.zeros((2, n)))

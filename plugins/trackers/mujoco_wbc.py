@@ -196,9 +196,11 @@ class _Episode:
         from physmodpo_core.diagnostics import body_ids
         from physmodpo_core.tracking import FailureMonitor, Reference, foot_contacts_from_reference
 
-        from ._wbc import ReferenceBodies, WBCGains, WholeBodyController
+        from . import _wbc_kernels
+        from ._wbc import Contacts, ReferenceBodies, WBCGains, WholeBodyController
 
         self.mj = mujoco
+        self._kernels, self._contacts_type = _wbc_kernels, Contacts  # (imported here: the plugin loads without numba)
         self.emb, self.model, self.p = embodiment, model, params
         self.motion = reference  # what the errors are measured against
         gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
@@ -270,6 +272,10 @@ class _Episode:
     def _reference_centroidal(self) -> tuple[np.ndarray, np.ndarray]:
         """(T, 3) whole-body centre of mass and (T, 3) angular momentum about it, of the cleaned reference."""
         data = self.mj.MjData(self.model)
+        fn = self.ctrl._fn
+        if fn is not None:
+            return self._kernels.centroidal_mj(fn, self.model._address, data._address, data.qpos, data.qvel,
+                                               data.subtree_com, data.subtree_angmom, self.ref.qpos, self.ref.qvel)
         com = np.zeros((self.ref.n_frames, 3))
         ang = np.zeros((self.ref.n_frames, 3))
         for t in range(self.ref.n_frames):
@@ -367,8 +373,6 @@ class _Episode:
     def contacts(self, data, t: float) -> "Contacts":
         """The points the feet the reference has planted may push on (see :meth:`_sole_contacts`; with
         ``sole_contacts`` off, the simulator's floor contacts on those feet)."""
-        from ._wbc import Contacts
-
         frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
         out = []
         model = self.model
@@ -384,7 +388,7 @@ class _Episode:
             k = self.foot_index.get(b)
             if k is not None and (self.ref_contact[frame, k] or not self.p.contacts_from_reference):
                 out.append((b, np.array(c.pos)))
-        return Contacts.of(out)
+        return self._contacts_type.of(out)
 
     def _sole_contacts(self, data, frame: int):
         """Sole corners of the feet that touch the floor, those the reference has down (:class:`Contacts`).
@@ -394,9 +398,7 @@ class _Episode:
         so a foot that lands on an edge is turned flat (or onto the reference's edge) under load
         and the support polygon is the reference's, not a single corner.
         """
-        from ._wbc import Contacts
-        from ._wbc_kernels import sole_contacts_kernel
-
+        sole_contacts_kernel = self._kernels.sole_contacts_kernel
         feet = self._feet_arr
         planted = self.ref_contact[frame] if self.p.contacts_from_reference else self._all_feet
         down = self.sole_down[frame] if self.p.contacts_from_reference else self._all_corners
@@ -411,7 +413,7 @@ class _Episode:
             touching = np.isin(feet, self.floor_contact_bodies(data))
             if not touching.any():
                 break
-        return Contacts(bodies, pts, heights)
+        return self._contacts_type.from_arrays(bodies, pts, heights)
 
     def floor_contact_bodies(self, data) -> np.ndarray:
         """Bodies of the geoms in contact with the floor, one entry per contact."""
@@ -498,10 +500,8 @@ class _Episode:
         The same checks as :meth:`FailureMonitor.check_state` and :meth:`FailureMonitor.check_pose`
         in that order, their measures computed in one compiled call (:func:`frame_check_kernel`).
         """
-        from ._wbc_kernels import frame_check_kernel
-
         q_ref, _, _ = self.ref.at(t)
-        state, err, tilt = frame_check_kernel(data.qpos, data.qvel, data.xpos, self.body_ids,
+        state, err, tilt = self._kernels.frame_check_kernel(data.qpos, data.qvel, data.xpos, self.body_ids,
                                               self.motion.positions[frame], q_ref[3:7])
         if state:
             self.monitor._fail("nan" if state == 1 else "divergence", frame)
@@ -585,6 +585,7 @@ class _MujocoPlant:
     def __init__(self, model, kp, kd):
         import mujoco
 
+        self.mj = mujoco
         self.model, self.kp, self.kd = model, kp, kd
         # mj_step2 integrates with Euler or the implicit integrators only (RK4 needs mj_step)
         self.split = int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
@@ -607,19 +608,21 @@ class _MujocoPlant:
 
     def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
         """``n_sub`` physics steps under the controller's torques; ``begin`` must have run at this state."""
-        import mujoco
-
-        q0, v0 = data.qpos[ep.ctrl.act_qpos].copy(), data.qvel[ep.ctrl.act_dof].copy()
-        h = self.model.opt.timestep
-        ctrl = ep.predicted_ctrl(q0, v0, tau, qacc, self.kp, self.kd, n_sub, h)
+        mj, model = self.mj, self.model
+        c = ep.ctrl
+        # ep.predicted_ctrl from the state
+        ctrl = ep._kernels.state_ctrl_kernel(data.qpos, data.qvel, c.act_qpos, c.act_dof,
+                                             np.ascontiguousarray(tau, dtype=np.float64), qacc, self.kp, self.kd,
+                                             float(model.opt.timestep), int(n_sub))
+        out = data.ctrl
         clock, spent = time.perf_counter, 0.0
         for k in range(n_sub):
-            data.ctrl[:] = ctrl[k]
+            out[:] = ctrl[k]
             t0 = clock()
             if k == 0 and self.split:
-                mujoco.mj_step2(self.model, data)
+                mj.mj_step2(model, data)
             else:
-                mujoco.mj_step(self.model, data)
+                mj.mj_step(model, data)
             spent += clock() - t0
         self.physics_seconds += spent
 
