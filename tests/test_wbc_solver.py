@@ -321,3 +321,34 @@ def test_kernels_calling_mujoco_give_the_bindings_results(monkeypatch):
         assert np.array_equal(direct.motion.positions, bound.motion.positions)
         assert np.array_equal(direct.diagnostics["body_pos_error"], bound.diagnostics["body_pos_error"])
 
+def test_a_tracker_reusing_its_simulation_data_tracks_as_a_new_one():
+    """A tracker keeps its ``MjData`` between tracks (reset when taken): clips tracked one after another
+    by one tracker come out bitwise as each tracked by a new tracker, lookahead rollouts included."""
+    from physmodpo_core.data.dataset import load_default
+
+    reg = get_registry()
+    emb = reg.create("embodiment", "smpl", {})
+    clips = [m.slice(0, 12) for m in load_default("test")[:3]]
+    for params in ({}, {"lookahead_samples": 2, "lookahead_horizon": 0.1, "lookahead_every": 0.1}):
+        shared = reg.create("tracker", "mujoco-wbc", params)
+        one_after_another = [shared.track(m, emb) for m in clips]
+        for r, m in zip(one_after_another, clips):
+            alone = reg.create("tracker", "mujoco-wbc", params).track(m, emb)
+            assert np.array_equal(r.motion.positions, alone.motion.positions)
+        assert len(shared._spare) == 1 and len(next(iter(shared._spare.values()))[1]) == (2 if params else 1)
+    # what a kept one is handed out as: a new one's state, whatever the last track left in it
+    import mujoco
+
+    model = shared._model(emb)[0]
+    data = shared._data(model)
+    data.qpos[:] = emb.rest_qpos()
+    data.ctrl[:] = 0.1
+    for _ in range(5):
+        mujoco.mj_step(model, data)
+    shared._release(model, data)
+    again, fresh = shared._data(model), mujoco.MjData(model)
+    assert again is data
+    for field in ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "qfrc_applied", "xpos"):
+        assert np.array_equal(getattr(again, field), getattr(fresh, field)), field
+    assert again.time == fresh.time == 0.0
+

@@ -190,7 +190,7 @@ def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_fr
 class _Episode:
     """State shared by the MuJoCo and PyBullet episode loops (simulator-neutral parts)."""
 
-    def __init__(self, embodiment, model, reference, condition, params: WBCParams):
+    def __init__(self, embodiment, model, reference, condition, params: WBCParams, scratch=None):
         import mujoco
 
         from physmodpo_core.diagnostics import body_ids
@@ -246,7 +246,7 @@ class _Episode:
         self.foot_omega = [_angular_velocity(r, reference.fps) for r in self.foot_rot]
         self.com_ref = self.angmom_ref = None
         if params.balance:
-            com, ang = self._reference_centroidal()
+            com, ang = self._reference_centroidal(scratch)
             self.com_ref = ReferenceBodies(com, reference.fps, smooth_frames=params.com_smooth_frames,
                                            edge=params.smooth_edge)
             self.angmom_ref = ReferenceBodies(ang, reference.fps, smooth_frames=params.com_smooth_frames,
@@ -269,9 +269,10 @@ class _Episode:
                 raise ValueError("masked tracking needs a condition with controlled targets")
             self._prepare_targets(condition)
 
-    def _reference_centroidal(self) -> tuple[np.ndarray, np.ndarray]:
-        """(T, 3) whole-body centre of mass and (T, 3) angular momentum about it, of the cleaned reference."""
-        data = self.mj.MjData(self.model)
+    def _reference_centroidal(self, scratch=None) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 3) whole-body centre of mass and (T, 3) angular momentum about it, of the cleaned reference
+        (computed in ``scratch``, an ``MjData`` of the model whose state it overwrites, or a new one)."""
+        data = self.mj.MjData(self.model) if scratch is None else scratch
         fn = self.ctrl._fn
         if fn is not None:
             return self._kernels.centroidal_mj(fn, self.model._address, data._address, data.qpos, data.qvel,
@@ -648,13 +649,11 @@ class _Lookahead:
     """
 
     def __init__(self, tracker, ep, model, kp, kd, seed: int):
-        import mujoco
-
         # Rollouts at the tracker's own rates: at 240/30 Hz (four times cheaper) they predicted
         # the body too poorly (walking success 0.27 against 0.67).
         self.tr, self.ep, self.model = tracker, ep, model
         self.p = p = tracker.params
-        self.scratch = mujoco.MjData(model)
+        self.scratch = tracker._data(model)
         self.plant = _MujocoPlant(model, kp, kd)
         self.rng = np.random.default_rng(seed)
         self.n_sub = p.physics_hz // p.control_hz
@@ -753,6 +752,23 @@ class MujocoWBC:
         self.params = params or WBCParams()
         self.name = name
         self._models: dict[int, tuple] = {}
+        self._spare: dict[int, tuple] = {}  # id(model) -> (model, MjData kept from finished tracks)
+
+    def _data(self, model):
+        """An ``MjData`` of ``model`` in its reset state (``mj_resetData``, the state a new one starts in),
+        kept from a finished track where there is one: making one costs about 0.4 ms, a tenth of a
+        short clip's tracking. Hand it back with :meth:`_release`."""
+        import mujoco
+
+        kept = self._spare.get(id(model))
+        if kept is not None and kept[1]:
+            data = kept[1].pop()
+            mujoco.mj_resetData(model, data)
+            return data
+        return mujoco.MjData(model)
+
+    def _release(self, model, *datas) -> None:
+        self._spare.setdefault(id(model), (model, []))[1].extend(datas)
 
     def _model(self, embodiment):
         key = id(embodiment)
@@ -793,8 +809,9 @@ class MujocoWBC:
         from physmodpo_core.tracking import assemble_result
 
         model, kp, kd = self._model(embodiment)
-        ep = _Episode(embodiment, model, reference, condition, self.params)
-        data = mujoco.MjData(model)  # the controller's view of the body (the plant itself in MuJoCo)
+        data = self._data(model)  # the controller's view of the body (the plant itself in MuJoCo)
+        ep = _Episode(embodiment, model, reference, condition, self.params, scratch=data)
+        mujoco.mj_resetData(model, data)  # (the episode's set-up used it as scratch)
         plant = self._plant(embodiment, model, kp, kd)
         planner = _Lookahead(self, ep, self._rollout_model(embodiment, model), kp, kd, int(info.get("seed", 0))) \
             if self.params.lookahead_samples > 0 else None
@@ -837,6 +854,10 @@ class MujocoWBC:
                 step += 1
         finally:
             plant.close()
+            # kept for the next track (reset when taken: whatever state this one left them in)
+            self._release(model, data)
+            if planner is not None:
+                self._release(planner.model, planner.scratch)
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "physics_seconds": plant.physics_seconds, "control_steps": step,
                      "reference_limit_clipped": ep.ref.limit_clipped})
