@@ -91,10 +91,7 @@ class Reference:
         q[:, 7:] = np.clip(q[:, 7:], lo, hi)
         self.limit_clipped = float(np.mean(np.abs(q[:, 7:] - np.unwrap(raw_q[:, 7:], axis=0)) > 1e-9))
         sig = smooth_s * self.fps
-        quat = q[:, 3:7].copy()
-        for t in range(1, len(quat)):  # sign continuity before averaging
-            if np.dot(quat[t], quat[t - 1]) < 0:
-                quat[t] = -quat[t]
+        quat = _sign_continuous(q[:, 3:7])  # before averaging
         q[:, :3] = gaussian_smooth(q[:, :3], sig, edge)
         q[:, 3:7] = quat_normalize(gaussian_smooth(quat, sig, edge))
         q[:, 7:] = gaussian_smooth(q[:, 7:], sig, edge)
@@ -136,6 +133,21 @@ class Reference:
                 hit = q, (1 - w) * self.qvel[i0] + w * self.qvel[i1], (1 - w) * self.qacc[i0] + w * self.qacc[i1]
             self._at.put(t, hit)
         return hit[0].copy(), hit[1].copy(), hit[2].copy()
+
+
+def _sign_continuous(quat: np.ndarray) -> np.ndarray:
+    """The quaternions ``quat`` (T, 4), each negated where needed so that consecutive ones have a
+    non-negative dot product (the same rotations, without the jumps averaging would smear).
+
+    Frame ``t`` is negated when the negations before it and the sign of its dot product with the
+    original frame ``t - 1`` disagree: the frame-by-frame rule, without a Python loop over frames.
+    """
+    quat = np.array(quat, dtype=np.float64)
+    if len(quat) > 1:
+        turn = np.einsum("ij,ij->i", quat[1:], quat[:-1]) < 0
+        flipped = np.r_[False, np.logical_xor.accumulate(turn)]
+        quat[flipped] = -quat[flipped]
+    return quat
 
 
 def interpolation_point(t: float, fps: float, n: int) -> tuple[int, float]:

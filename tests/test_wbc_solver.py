@@ -352,3 +352,21 @@ def test_a_tracker_reusing_its_simulation_data_tracks_as_a_new_one():
         assert np.array_equal(getattr(again, field), getattr(fresh, field)), field
     assert again.time == fresh.time == 0.0
 
+def test_sign_continuous_quaternions_match_the_frame_by_frame_rule():
+    """Each quaternion negated where its dot product with the (already made continuous) previous one is
+    negative: the vectorised rule gives the frame-by-frame loop's result."""
+    from physmodpo_core.tracking import _sign_continuous
+
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        n = int(rng.integers(1, 30))
+        walk = np.cumsum(rng.normal(0, 0.1, (n, 4)), 0) + rng.normal(size=4)
+        walk *= rng.choice([-1.0, 1.0], size=(n, 1))
+        for q in (walk, rng.normal(size=(n, 4))):
+            expect = q.copy()
+            for t in range(1, n):
+                if np.dot(expect[t], expect[t - 1]) < 0:
+                    expect[t] = -expect[t]
+            got = _sign_continuous(q)
+            assert np.array_equal(got, expect)
+            assert np.all(np.einsum("ij,ij->i", got[1:], got[:-1]) >= 0)
