@@ -370,3 +370,30 @@ def test_sign_continuous_quaternions_match_the_frame_by_frame_rule():
             got = _sign_continuous(q)
             assert np.array_equal(got, expect)
             assert np.all(np.einsum("ij,ij->i", got[1:], got[:-1]) >= 0)
+
+
+def test_floor_contact_bodies_are_mujocos_floor_contacts():
+    """The compiled floor-contact lookup lists, contact by contact, the body on the other side of each
+    floor contact MuJoCo reports (a body lying on the floor: feet, hands, head, ...)."""
+    import mujoco
+
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.trackers.mujoco_wbc import _Episode
+
+    reg = get_registry()
+    emb = reg.create("embodiment", "smpl", {})
+    tracker = reg.create("tracker", "mujoco-wbc", {})
+    model = tracker._model(emb)[0]
+    ep = _Episode(emb, model, load_default("test")[0].slice(0, 5), None, tracker.params)
+    data = mujoco.MjData(model)
+    assert len(ep.floor_contact_bodies(data)) == 0
+    data.qpos[:] = emb.rest_qpos()
+    data.qpos[2] = 0.12  # lying on its back
+    data.qpos[3:7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]
+    mujoco.mj_forward(model, data)
+    geom = np.array([[c.geom1, c.geom2] for c in data.contact])
+    floor = model.geom_bodyid == 0
+    expect = [int(model.geom_bodyid[g2 if floor[g1] else g1]) for g1, g2 in geom if floor[g1] or floor[g2]]
+    got = ep.floor_contact_bodies(data)
+    assert len(expect) > 3 and got.tolist() == expect
+    assert set(expect) - set(ep.ctrl.feet)  # not only the feet

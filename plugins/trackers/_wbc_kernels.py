@@ -29,7 +29,7 @@ from physmodpo_core.tracking import DIVERGENCE_ROOT, DIVERGENCE_SPEED  # compile
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
            "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
-           "torques_kernel", "state_ctrl_kernel"]
+           "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel"]
 
 
 # ---------------------------------------------------------------------------------------------- MuJoCo's C functions
@@ -629,6 +629,24 @@ def sole_contacts_kernel(xpos, xmat, feet, sole, planted, down, touch_distance, 
 
 
 @njit(cache=True, error_model="numpy")
+def floor_contacts_kernel(geom, floor, geom_body):
+    """(n,) the bodies touching the floor, one entry per contact: ``geom`` (contacts, 2) the geom pairs of
+    the simulator's contacts, ``floor`` (ngeom,) which geoms are the floor's, ``geom_body`` (ngeom,)
+    each geom's body; a contact between two floor geoms is not one."""
+    out = np.empty(geom.shape[0], np.int64)
+    n = 0
+    for i in range(geom.shape[0]):
+        g1, g2 = geom[i, 0], geom[i, 1]
+        if floor[g1]:
+            out[n] = geom_body[g2]
+            n += 1
+        elif floor[g2]:
+            out[n] = geom_body[g1]
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True, error_model="numpy")
 def _up_z(quat):
     """The z axis of the (w, x, y, z) quaternion's rotation, in the world frame."""
     n = np.sqrt(quat[0] * quat[0] + quat[1] * quat[1] + quat[2] * quat[2] + quat[3] * quat[3])
@@ -703,6 +721,7 @@ def warm_up() -> None:
     state_ctrl_kernel(qpos, np.zeros(nv), np.arange(7, nv + 1), np.arange(6, nv), np.zeros(nv - 6),
                                        np.zeros(nv), np.ones(nv - 6), np.ones(nv - 6), 0.002, 8)
     torques_kernel(M, np.zeros(nv), np.zeros(nv), np.zeros(nv), np.arange(6, nv), np.ones(nv - 6))
+    floor_contacts_kernel(np.zeros((2, 2), np.int32), np.array([True, False]), np.zeros(2, np.int32))
     fn = mujoco_functions()
     if fn is None:
         return

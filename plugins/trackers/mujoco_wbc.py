@@ -254,6 +254,7 @@ class _Episode:
         self.monitor = FailureMonitor(max_error=params.max_error)
         self.floor_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == 0}
         self.floor_mask = np.asarray(model.geom_bodyid) == 0
+        self._geom_body = np.ascontiguousarray(model.geom_bodyid, dtype=np.int32)
         self.foot_body_set = set(self.ctrl.feet)
         self.foot_index = {b: k for k, b in enumerate(self.ctrl.feet)}
         self._feet_arr = np.asarray(self.ctrl.feet, dtype=np.int64)
@@ -419,11 +420,9 @@ class _Episode:
     def floor_contact_bodies(self, data) -> np.ndarray:
         """Bodies of the geoms in contact with the floor, one entry per contact."""
         if not data.ncon:
-            return np.zeros(0, int)
-        geom = data.contact.geom[: data.ncon]
-        on_floor = self.floor_mask[geom]
-        other = np.where(on_floor[:, 0], geom[:, 1], geom[:, 0])[on_floor.any(1)]
-        return self.model.geom_bodyid[other]
+            return np.zeros(0, np.int64)
+        return self._kernels.floor_contacts_kernel(np.ascontiguousarray(data.contact.geom[: data.ncon]),
+                                                   self.floor_mask, self._geom_body)
 
     def centroidal_ref(self, t: float):
         """(com pos, vel, acc, angular momentum, its rate) of the reference at t, or None."""
