@@ -397,3 +397,39 @@ def test_floor_contact_bodies_are_mujocos_floor_contacts():
     got = ep.floor_contact_bodies(data)
     assert len(expect) > 3 and got.tolist() == expect
     assert set(expect) - set(ep.ctrl.feet)  # not only the feet
+
+
+def test_foot_orientation_tasks_follow_the_cleaned_reference_feet():
+    """With ``w_foot_orientation`` on, planted feet that touch the floor get orientation tasks towards the
+    cleaned reference foot's rotation and angular velocity (computed when first asked for)."""
+    from dataclasses import replace
+
+    import mujoco
+
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.trackers.mujoco_wbc import _angular_velocity, _Episode
+
+    reg = get_registry()
+    emb = reg.create("embodiment", "smpl", {})
+    tracker = reg.create("tracker", "mujoco-wbc", {})
+    model = tracker._model(emb)[0]
+    clip = load_default("test")[0].slice(0, 30)
+    ep = _Episode(emb, model, clip, None, replace(tracker.params, w_foot_orientation=5.0))
+    data = mujoco.MjData(model)
+    q, v, _ = ep.ref.at(0.0)
+    data.qpos[:], data.qvel[:] = q, v
+    mujoco.mj_forward(model, data)
+    contacts = ep.contacts(data, 0.0)
+    tasks = ep.orient_tasks(0.0, contacts)
+    kept = ep._foot_orientation
+    assert tasks and kept is not None
+    ep.orient_tasks(0.0, contacts)
+    assert ep._foot_orientation is kept  # computed once
+    for body, rot, omega, weight in tasks:
+        k = ep.ctrl.feet.index(body)
+        j = ep.foot_joint[k]
+        assert weight == 5.0 and ep.ref_contact[0, k]
+        assert np.array_equal(rot, ep.target.world_rotations[0, j])
+        assert np.array_equal(omega, _angular_velocity(ep.target.world_rotations[:, j], clip.fps)[0])
+    assert tracker.track(clip, emb).motion.n_frames > 0
+    assert reg.create("tracker", "mujoco-wbc", {"w_foot_orientation": 5.0}).track(clip, emb).motion.n_frames > 10

@@ -242,8 +242,7 @@ class _Episode:
         self.foot_ref = [ReferenceBodies(self._swing_target(k, params.swing_clearance), reference.fps,
                                          edge=params.smooth_edge)
                          for k in range(len(self.foot_joint))]
-        self.foot_rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
-        self.foot_omega = [_angular_velocity(r, reference.fps) for r in self.foot_rot]
+        self._foot_orientation = None  # the reference feet's rotations and angular velocities, when first needed
         self.com_ref = self.angmom_ref = None
         if params.balance:
             com, ang = self._reference_centroidal(scratch)
@@ -438,7 +437,11 @@ class _Episode:
             return []
         frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
         touching = set(contacts.bodies.tolist())
-        return [(b, self.foot_rot[k][frame], self.foot_omega[k][frame], self.p.w_foot_orientation)
+        if self._foot_orientation is None:
+            rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
+            self._foot_orientation = rot, [_angular_velocity(r, self.motion.fps) for r in rot]
+        foot_rot, foot_omega = self._foot_orientation
+        return [(b, foot_rot[k][frame], foot_omega[k][frame], self.p.w_foot_orientation)
                 for k, b in enumerate(self.ctrl.feet) if b in touching and self.ref_contact[frame, k]]
 
     def step_offset(self, data, t: float) -> np.ndarray:
