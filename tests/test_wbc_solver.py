@@ -66,10 +66,13 @@ def test_schur_solve_matches_the_kkt_solve_on_a_tracked_clip(content):
         return a
 
     WholeBodyController._joint_qp = both
+    one_call = WholeBodyController._joint_qp_step
+    WholeBodyController._joint_qp_step = lambda self, *args: None  # the step-by-step path, through _joint_qp
     try:
         result = reg.create("tracker", "mujoco-wbc", {}).track(clip, emb)
     finally:
         WholeBodyController._joint_qp = fast
+        WholeBodyController._joint_qp_step = one_call
     assert result.motion.n_frames > 20 and len(calls) > 40
     rows = [r for _, _, r in calls]
     assert max(rows) > 0 if content == "walk-left" else max(rows) == 0
@@ -311,7 +314,9 @@ def test_kernels_calling_mujoco_give_the_bindings_results(monkeypatch):
     for name in ("smpl", "unitree-g1"):
         emb = reg.create("embodiment", name, {})
         ref = clip if name == "smpl" else emb.retarget(clip)
-        direct = reg.create("tracker", "mujoco-wbc", {}).track(ref, emb)
+        tracker = reg.create("tracker", "mujoco-wbc", {})
+        assert WholeBodyController(emb, tracker._model(emb)[0], WBCGains())._fused  # the joint QP's step in one call
+        direct = tracker.track(ref, emb)
         with monkeypatch.context() as m:
             m.setattr(_wbc_kernels, "_FUNCTIONS", [None])
             tracker = reg.create("tracker", "mujoco-wbc", {})

@@ -38,9 +38,9 @@ from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
 from physmodpo_core.tracking import TimeCache, interpolation_point
 
-from ._wbc_kernels import (bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
-                           desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, mujoco_functions,
-                           schur_stage, torques_kernel)
+from ._wbc_kernels import (JOINT_QP_GAINS, bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
+                           desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, joint_qp_mj,
+                           mujoco_functions, schur_stage, torques_kernel)
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "CONSTRAINT_REG"]
 
@@ -229,6 +229,14 @@ class WholeBodyController:
         # Python bindings, with the same results)
         self._fn = mujoco_functions() if hasattr(model, "_address") else None
         self._m = model._address if self._fn is not None else 0
+        # the joint QP's step in one compiled call (joint_qp_mj) where it has no angular-momentum task
+        scalars = {"kp_r": self.kp_r, "kd_r": self.kd_r, "kp_j": self.kp_j, "kd_j": self.kd_j,
+                   "contact_damping": gains.contact_damping, "contact_stiffness": gains.contact_stiffness,
+                   "constraint_reg": CONSTRAINT_REG, "kp_c": self.kp_c, "kd_c": self.kd_c, "mass": self.mass,
+                   "w_com": gains.w_com, "force_reg": gains.force_reg, "w_torque_limit": gains.w_torque_limit,
+                   "torque_limit_passes": int(gains.torque_limit_passes)}
+        self._qp_gains = np.array([float(scalars[k]) for k in JOINT_QP_GAINS])
+        self._fused = self._fn is not None and not gains.w_angmom > 0
 
     # ------------------------------------------------------------------ pieces
     def sole_world(self, data, k: int) -> np.ndarray:
@@ -449,15 +457,9 @@ class WholeBodyController:
         """(nv, 4 nc) generalised forces of the friction-pyramid edges of every contact."""
         return edge_columns(Jc, self.pyramid, self.nv)
 
-    def _contact_rows(self, data, contacts):
-        """(3 nc, nv) point Jacobians of the contacts and (3 nc,) the right-hand side of their no-slip rows.
-
-        One rotational and translational Jacobian (and its derivative) per body, at its origin;
-        a point ``p`` fixed on the body has ``J_p = J_o - [p - o]x J_r`` and bias acceleration
-        ``Jdot_o v + (Jdot_r v) x r + w x (w x r)`` (far cheaper than a MuJoCo call per point).
-        """
-        mj, model = self.mj, self.model
-        contacts = Contacts.of(contacts)
+    def _layout(self, contacts):
+        """``(bodies in order, slot of each point's body, Jacobian buffers, the bodies as int64)`` of a
+        contact set, kept per set of contact bodies."""
         bodies = contacts.bodies
         key = bodies.tobytes()
         layout = self._row_layouts.get(key)
@@ -467,7 +469,18 @@ class WholeBodyController:
             k = np.array([slot[b] for b in bodies.tolist()], dtype=np.int64)
             layout = self._row_layouts[key] = (order, k, np.empty((4, len(order), 3, self.nv)),
                                                np.array(order, dtype=np.int64))
-        order, k, jac, order_ids = layout
+        return layout
+
+    def _contact_rows(self, data, contacts):
+        """(3 nc, nv) point Jacobians of the contacts and (3 nc,) the right-hand side of their no-slip rows.
+
+        One rotational and translational Jacobian (and its derivative) per body, at its origin;
+        a point ``p`` fixed on the body has ``J_p = J_o - [p - o]x J_r`` and bias acceleration
+        ``Jdot_o v + (Jdot_r v) x r + w x (w x r)`` (far cheaper than a MuJoCo call per point).
+        """
+        mj, model = self.mj, self.model
+        contacts = Contacts.of(contacts)
+        order, k, jac, order_ids = self._layout(contacts)
         if self._fn is not None:
             return contact_rows_mj(self._fn, self._m, data._address, order_ids, data.xpos, k, contacts.points,
                                    data.qvel, contacts.heights, float(self.g.contact_damping),
@@ -502,15 +515,37 @@ class WholeBodyController:
         _full_inertia(mj, model, data, self.M)
         M = self.M
         h = data.qfrc_bias - data.qfrc_passive
-        a_des = self.desired_qacc(data, q_ref, v_ref, a_ref)
         W = self.w_diag if joint_weight is None else joint_weight
-
+        U, g_extra = self._task_rows(data, cart_tasks, orient_tasks)
+        joint = bool(contacts) and com_ref is not None and self.g.joint_qp
+        if joint and self._fused:
+            out = self._joint_qp_step(data, M, h, q_ref, v_ref, a_ref, W, U, g_extra, contacts, com_ref)
+            if out is not None:
+                tau, qacc, gen_f, residual, saturation = out
+                return tau, qacc, {"wrench_residual": residual, "n_contacts": len(contacts),
+                                   "torque_saturation": saturation, "contact_force_z": float(gen_f[2])}
+        a_des = self.desired_qacc(data, q_ref, v_ref, a_ref)
         # contact points: no-slip (zero acceleration) constraints and friction-pyramid forces
         if contacts:
             Jc, bc = self._contact_rows(data, contacts)
         else:
             Jc, bc = np.zeros((0, nv)), np.zeros(0)
-        # task rows: each Cartesian task's Jacobian times the square root of its weight (Hessian U'U)
+        if joint:
+            qacc, gen_f, residual = self._joint_qp(data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref)
+            G = True
+        else:
+            qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, U, g_extra, Jc, bc,
+                                                       contacts, com_ref)
+        tau, saturation = torques_kernel(M, np.ascontiguousarray(qacc), h, np.ascontiguousarray(gen_f), self.act_dof,
+                                         self.tau_max)
+        info = {"wrench_residual": residual, "n_contacts": len(contacts), "torque_saturation": float(saturation),
+                "contact_force_z": float(gen_f[2]) if G is not None else 0.0}
+        return tau, qacc, info
+
+    def _task_rows(self, data, cart_tasks, orient_tasks):
+        """``(U, g_extra)``: each task's Jacobian times the square root of its weight (the tracking Hessian's
+        ``U'U``) and the tasks' gradient term."""
+        nv = self.nv
         rows = []
         g_extra = np.zeros(nv)
         for body, pos, vel, acc, weight in cart_tasks:
@@ -525,16 +560,21 @@ class WholeBodyController:
             r = self.kp_f * _rotvec(rot @ R.T) + self.kd_f * (omega - Jr @ data.qvel) - jdvr
             rows.append(np.sqrt(weight) * Jr)
             g_extra += weight * Jr.T @ r
-        U = np.concatenate(rows) if rows else self._no_rows
+        return (np.concatenate(rows) if rows else self._no_rows), g_extra
 
-        if contacts and com_ref is not None and self.g.joint_qp:
-            qacc, gen_f, residual = self._joint_qp(data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref)
-            G = True
-        else:
-            qacc, gen_f, residual, G = self._two_stage(data, M, h, a_des, W, U, g_extra, Jc, bc,
-                                                       contacts, com_ref)
-        tau, saturation = torques_kernel(M, np.ascontiguousarray(qacc), h, np.ascontiguousarray(gen_f), self.act_dof,
-                                         self.tau_max)
-        info = {"wrench_residual": residual, "n_contacts": len(contacts), "torque_saturation": float(saturation),
-                "contact_force_z": float(gen_f[2]) if G is not None else 0.0}
-        return tau, qacc, info
+    def _joint_qp_step(self, data, M, h, q_ref, v_ref, a_ref, W, U, g_extra, contacts, com_ref):
+        """:meth:`solve`'s joint-QP path in one compiled call (:func:`joint_qp_mj`): ``(tau, qacc, gen_f,
+        residual, saturation)``, or None where the Schur stage failed (then the step-by-step path runs)."""
+        layout = self._layout(contacts)
+        key = contacts.bodies.tobytes()
+        kept = self._warm.get(id(data))
+        ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_mj(
+            self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref, v_ref,
+            a_ref, np.ascontiguousarray(W, dtype=np.float64), U, g_extra, layout[3], layout[1], contacts.points,
+            contacts.heights, com_ref[0], com_ref[1], com_ref[2], self.pyramid,
+            kept[1] if kept is not None and kept[0] == key else self._no_warm, self.act_dof, self.tau_max,
+            self._qp_gains)
+        if not ok:
+            return None
+        self._warm[id(data)] = (key, passive)  # as _nnls_stage keeps it
+        return tau, qacc, gen_f, residual, saturation

@@ -29,7 +29,7 @@ from physmodpo_core.tracking import DIVERGENCE_ROOT, DIVERGENCE_SPEED  # compile
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
            "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
-           "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel"]
+           "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS"]
 
 
 # ---------------------------------------------------------------------------------------------- MuJoCo's C functions
@@ -557,6 +557,39 @@ def centroidal_mj(fn, m, d, qpos_d, qvel_d, subtree_com, subtree_angmom, qpos, q
     return com, ang
 
 
+#: the scalars :func:`joint_qp_mj` takes, in the order of its ``gains`` array
+JOINT_QP_GAINS = ("kp_r", "kd_r", "kp_j", "kd_j", "contact_damping", "contact_stiffness", "constraint_reg", "kp_c",
+                  "kd_c", "mass", "w_com", "force_reg", "w_torque_limit", "torque_limit_passes")
+
+
+@njit(cache=True, error_model="numpy")
+def joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_ref, W, U, g_extra, order, k, pts,
+                heights, com_pos, com_vel, com_acc, pyramid, warm, act, lim, gains):
+    """A whole control step of the joint QP in one call, without the angular-momentum task: the desired
+    accelerations (:func:`desired_qacc_mj`), the contact rows (:func:`contact_rows_mj`), the Schur stage,
+    the centre-of-mass feedback (:func:`com_feedback_mj`), the force stage and the torques
+    (:func:`torques_kernel`), the same functions on the same values as the controller's step by step
+    (:meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController.solve`), so the same results.
+
+    ``gains`` holds the scalars :data:`JOINT_QP_GAINS` names. Returns ``(ok, tau, qacc, gen_f, residual,
+    passive, saturation)``; ``ok`` is False where the Schur stage's factorisation failed (the caller
+    then takes the full KKT solve).
+    """
+    a_des = desired_qacc_mj(fn, qpos, qvel, q_ref, v_ref, a_ref, gains[0], gains[1], gains[2], gains[3])
+    Jc, bc = contact_rows_mj(fn, m, d, order, xpos, k, pts, qvel, heights, gains[4], gains[5])
+    ok, q0, Q, Hb, gb = schur_stage(M, h, a_des, W, U, g_extra, Jc, bc, pyramid, gains[6])
+    if not ok:
+        return False, np.zeros(len(act)), a_des, np.zeros(len(qvel)), 0.0, warm, 0.0
+    c, cd, a_c = com_feedback_mj(fn, m, d, subtree_com, qvel, com_pos, com_vel, com_acc, gains[7], gains[8])
+    target = a_c.copy()
+    target[2] += 9.81
+    qacc, gen_f, residual, passive = force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, gains[9], target, gains[10],
+                                                 np.zeros((3, 0)), np.zeros(3), 0.0, gains[11], warm, act, lim,
+                                                 int(gains[13]), gains[12])
+    tau, saturation = torques_kernel(M, qacc, h, gen_f, act, lim)
+    return True, tau, qacc, gen_f, residual, passive, saturation
+
+
 @njit(cache=True, error_model="numpy")
 def torques_kernel(M, qacc, h, gen_f, act, lim):
     """The actuated joints' torques ``(M qacc + h - gen_f)[act]`` clipped to ``lim``, and the largest
@@ -744,3 +777,11 @@ def warm_up() -> None:
                     36.0, 12.0)
     centroidal_mj(fn, model._address, data._address, data.qpos, data.qvel, data.subtree_com, data.subtree_angmom,
                   np.tile(data.qpos, (2, 1)), np.zeros((2, n)))
+    bodies = np.array([1, 2], np.int64)
+    for U in (np.zeros((0, n)), rng.normal(size=(3, n))):
+        joint_qp_mj(fn, model._address, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
+                    np.ascontiguousarray(M[:n, :n]),
+                    np.zeros(n), q_ref, np.zeros(n), np.zeros(n), np.ones(n), U, np.zeros(n), bodies,
+                    np.zeros(nc, np.int64), rng.normal(size=(nc, 3)), np.array([0.0, 0.01]), pos, np.zeros(3),
+                    np.zeros(3), pyramid, np.zeros(0, np.bool_), np.arange(6, n), np.ones(n - 6),
+                    np.ones(len(JOINT_QP_GAINS)))
