@@ -308,15 +308,28 @@ def test_kernels_calling_mujoco_give_the_bindings_results(monkeypatch):
     from physmodpo_core.data.dataset import load_default
     from physmodpo_plugins.trackers import _wbc_kernels
 
+    from physmodpo_plugins.trackers.mujoco_wbc import _Episode
+
     assert _wbc_kernels.mujoco_functions() is not None  # found here, so that the compiled calls are what is tested
     reg = get_registry()
-    clip = load_default("test")[3].slice(0, 24)
+    clip = next(m for m in load_default("test") if "walk" in m.name).slice(0, 30)
+    swing = []
+    tasks = _Episode.cart_tasks
+
+    def counted(self, *args):
+        out = tasks(self, *args)
+        swing.append(len(out))
+        return out
+
+    monkeypatch.setattr(_Episode, "cart_tasks", counted)
     for name in ("smpl", "unitree-g1"):
         emb = reg.create("embodiment", name, {})
         ref = clip if name == "smpl" else emb.retarget(clip)
         tracker = reg.create("tracker", "mujoco-wbc", {})
         assert WholeBodyController(emb, tracker._model(emb)[0], WBCGains())._fused  # the joint QP's step in one call
+        swing.clear()
         direct = tracker.track(ref, emb)
+        assert len(set(swing)) > 1 and max(swing) > 0  # steps with swing-foot tasks, and with others
         with monkeypatch.context() as m:
             m.setattr(_wbc_kernels, "_FUNCTIONS", [None])
             tracker = reg.create("tracker", "mujoco-wbc", {})

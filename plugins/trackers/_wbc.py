@@ -40,9 +40,9 @@ from physmodpo_core.tracking import TimeCache, interpolation_point
 
 from ._wbc_kernels import (JOINT_QP_GAINS, bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
                            desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, joint_qp_mj,
-                           mujoco_functions, schur_stage, torques_kernel)
+                           joint_qp_tasks_mj, mujoco_functions, schur_stage, torques_kernel)
 
-__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "CONSTRAINT_REG"]
+__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "PointTasks", "CONSTRAINT_REG"]
 
 #: Regularisation of the equality constraints in the KKT solves (dynamics rows and no-slip contact
 #: rows): ``E x - e = -CONSTRAINT_REG * multipliers``. Three sole points per rigid foot give nine
@@ -98,12 +98,16 @@ class ReferenceBodies:
 
     def at(self, t: float):
         """(pos, vel, acc) at time ``t`` seconds, linearly interpolated (clamped to the clip); fresh arrays."""
+        out = self.rows_at(t).copy()
+        return out[0], out[1], out[2]
+
+    def rows_at(self, t: float) -> np.ndarray:
+        """(3, ...) pos, vel and acc at time ``t``, as :meth:`at`, but the kept array itself: read, not changed."""
         hit = self._at.get(t)
         if hit is None:
             i0, w = interpolation_point(t, self.fps, self._stack.shape[0])
             hit = self._at.put(t, (1 - w) * self._stack[i0] + w * self._stack[i0 + 1] if w else self._stack[i0])
-        out = hit.copy()
-        return out[0], out[1], out[2]
+        return hit
 
 
 def _full_inertia(mj, model, data, out: np.ndarray) -> None:
@@ -172,6 +176,25 @@ class Contacts:
         return zip(self.bodies.tolist(), self.points, self.heights.tolist())
 
 
+class PointTasks:
+    """Cartesian position tasks as arrays: ``bodies`` (n,) int64, target ``pos``, ``vel``, ``acc`` (n, 3)
+    and ``weight`` (n,). Iterates as the ``(body, pos, vel, acc, weight)`` tuples
+    :meth:`WholeBodyController.solve` also takes as a list."""
+
+    __slots__ = ("bodies", "pos", "vel", "acc", "weight")
+
+    def __init__(self, bodies, pos, vel, acc, weight):
+        self.bodies = np.asarray(bodies, dtype=np.int64).reshape(-1)
+        self.pos, self.vel, self.acc = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in (pos, vel, acc))
+        self.weight = np.asarray(weight, dtype=np.float64).reshape(-1)
+
+    def __len__(self) -> int:
+        return len(self.bodies)
+
+    def __iter__(self):
+        return zip(self.bodies.tolist(), self.pos, self.vel, self.acc, self.weight.tolist())
+
+
 class WholeBodyController:
     """Computes joint torques for one control step; see the module docstring.
 
@@ -234,7 +257,7 @@ class WholeBodyController:
                    "contact_damping": gains.contact_damping, "contact_stiffness": gains.contact_stiffness,
                    "constraint_reg": CONSTRAINT_REG, "kp_c": self.kp_c, "kd_c": self.kd_c, "mass": self.mass,
                    "w_com": gains.w_com, "force_reg": gains.force_reg, "w_torque_limit": gains.w_torque_limit,
-                   "torque_limit_passes": int(gains.torque_limit_passes)}
+                   "torque_limit_passes": int(gains.torque_limit_passes), "kp_f": self.kp_f, "kd_f": self.kd_f}
         self._qp_gains = np.array([float(scalars[k]) for k in JOINT_QP_GAINS])
         self._fused = self._fn is not None and not gains.w_angmom > 0
 
@@ -516,8 +539,14 @@ class WholeBodyController:
         M = self.M
         h = data.qfrc_bias - data.qfrc_passive
         W = self.w_diag if joint_weight is None else joint_weight
-        U, g_extra = self._task_rows(data, cart_tasks, orient_tasks)
         joint = bool(contacts) and com_ref is not None and self.g.joint_qp
+        if joint and self._fused and isinstance(cart_tasks, PointTasks) and not orient_tasks:
+            out = self._joint_qp_step(data, M, h, q_ref, v_ref, a_ref, W, None, cart_tasks, contacts, com_ref)
+            if out is not None:
+                tau, qacc, gen_f, residual, saturation = out
+                return tau, qacc, {"wrench_residual": residual, "n_contacts": len(contacts),
+                                   "torque_saturation": saturation, "contact_force_z": float(gen_f[2])}
+        U, g_extra = self._task_rows(data, cart_tasks, orient_tasks)
         if joint and self._fused:
             out = self._joint_qp_step(data, M, h, q_ref, v_ref, a_ref, W, U, g_extra, contacts, com_ref)
             if out is not None:
@@ -563,17 +592,27 @@ class WholeBodyController:
         return (np.concatenate(rows) if rows else self._no_rows), g_extra
 
     def _joint_qp_step(self, data, M, h, q_ref, v_ref, a_ref, W, U, g_extra, contacts, com_ref):
-        """:meth:`solve`'s joint-QP path in one compiled call (:func:`joint_qp_mj`): ``(tau, qacc, gen_f,
-        residual, saturation)``, or None where the Schur stage failed (then the step-by-step path runs)."""
+        """:meth:`solve`'s joint-QP path in one compiled call (:func:`joint_qp_mj`; with ``U`` None,
+        ``g_extra`` is :class:`PointTasks` whose rows the call computes, :func:`joint_qp_tasks_mj`):
+        ``(tau, qacc, gen_f, residual, saturation)``, or None where the Schur stage failed (then the
+        step-by-step path runs)."""
         layout = self._layout(contacts)
         key = contacts.bodies.tobytes()
         kept = self._warm.get(id(data))
-        ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_mj(
-            self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref, v_ref,
-            a_ref, np.ascontiguousarray(W, dtype=np.float64), U, g_extra, layout[3], layout[1], contacts.points,
-            contacts.heights, com_ref[0], com_ref[1], com_ref[2], self.pyramid,
-            kept[1] if kept is not None and kept[0] == key else self._no_warm, self.act_dof, self.tau_max,
-            self._qp_gains)
+        warm = kept[1] if kept is not None and kept[0] == key else self._no_warm
+        W = np.ascontiguousarray(W, dtype=np.float64)
+        if U is None:
+            t = g_extra
+            ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_tasks_mj(
+                self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref,
+                v_ref, a_ref, W, t.bodies, t.pos, t.vel, t.acc, t.weight, layout[3], layout[1], contacts.points,
+                contacts.heights, com_ref[0], com_ref[1], com_ref[2], self.pyramid, warm, self.act_dof, self.tau_max,
+                self._qp_gains)
+        else:
+            ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_mj(
+                self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref,
+                v_ref, a_ref, W, U, g_extra, layout[3], layout[1], contacts.points, contacts.heights, com_ref[0],
+                com_ref[1], com_ref[2], self.pyramid, warm, self.act_dof, self.tau_max, self._qp_gains)
         if not ok:
             return None
         self._warm[id(data)] = (key, passive)  # as _nnls_stage keeps it

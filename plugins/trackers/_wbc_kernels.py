@@ -29,7 +29,8 @@ from physmodpo_core.tracking import DIVERGENCE_ROOT, DIVERGENCE_SPEED  # compile
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
            "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
-           "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS"]
+           "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS", "point_task_rows_mj",
+           "joint_qp_tasks_mj"]
 
 
 # ---------------------------------------------------------------------------------------------- MuJoCo's C functions
@@ -559,7 +560,7 @@ def centroidal_mj(fn, m, d, qpos_d, qvel_d, subtree_com, subtree_angmom, qpos, q
 
 #: the scalars :func:`joint_qp_mj` takes, in the order of its ``gains`` array
 JOINT_QP_GAINS = ("kp_r", "kd_r", "kp_j", "kd_j", "contact_damping", "contact_stiffness", "constraint_reg", "kp_c",
-                  "kd_c", "mass", "w_com", "force_reg", "w_torque_limit", "torque_limit_passes")
+                  "kd_c", "mass", "w_com", "force_reg", "w_torque_limit", "torque_limit_passes", "kp_f", "kd_f")
 
 
 @njit(cache=True, error_model="numpy")
@@ -588,6 +589,39 @@ def joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_r
                                                  int(gains[13]), gains[12])
     tau, saturation = torques_kernel(M, qacc, h, gen_f, act, lim)
     return True, tau, qacc, gen_f, residual, passive, saturation
+
+
+@njit(cache=True, error_model="numpy")
+def point_task_rows_mj(fn, m, d, xpos, qvel, bodies, pos, vel, acc, weight, kp, kd):
+    """``(U, g)`` of Cartesian position tasks (body ``bodies[i]``'s origin to ``pos[i]``, ``vel[i]``,
+    ``acc[i]``, weight ``weight[i]``): each task's Jacobian (``mj_jac``) times the square root of its
+    weight, stacked, and the sum of ``weight J' r`` with ``r = acc + kp (pos - x) + kd (vel - J v) -
+    Jdot v``; see :meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController._task_rows`."""
+    n, nv = len(bodies), len(qvel)
+    U = np.empty((3 * n, nv))
+    g = np.zeros(nv)
+    jacp, jdp = np.empty((3, nv)), np.empty((3, nv))
+    for i in range(n):
+        b = bodies[i]
+        point = xpos.ctypes.data + 3 * 8 * b  # xpos[b]
+        _call_pppppi(fn[_JAC], (m, d, jacp.ctypes.data, 0, point, b))
+        _call_pppppi(fn[_JACDOT], (m, d, jdp.ctypes.data, 0, point, b))
+        jdv = np.dot(jdp, qvel)
+        r = acc[i] + kp * (pos[i] - xpos[b]) + kd * (vel[i] - np.dot(jacp, qvel)) - jdv
+        U[3 * i:3 * i + 3] = np.sqrt(weight[i]) * jacp
+        g += np.dot((weight[i] * jacp).T, r)
+    return U, g
+
+
+@njit(cache=True, error_model="numpy")
+def joint_qp_tasks_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_ref, W, task_bodies, task_pos,
+                      task_vel, task_acc, task_weight, order, k, pts, heights, com_pos, com_vel, com_acc, pyramid,
+                      warm, act, lim, gains):
+    """:func:`joint_qp_mj` with the Cartesian position tasks' rows computed here (:func:`point_task_rows_mj`)."""
+    U, g_extra = point_task_rows_mj(fn, m, d, xpos, qvel, task_bodies, task_pos, task_vel, task_acc, task_weight,
+                                    gains[14], gains[15])
+    return joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_ref, W, U, g_extra, order, k,
+                       pts, heights, com_pos, com_vel, com_acc, pyramid, warm, act, lim, gains)
 
 
 @njit(cache=True, error_model="numpy")
@@ -785,3 +819,10 @@ def warm_up() -> None:
                     np.zeros(nc, np.int64), rng.normal(size=(nc, 3)), np.array([0.0, 0.01]), pos, np.zeros(3),
                     np.zeros(3), pyramid, np.zeros(0, np.bool_), np.arange(6, n), np.ones(n - 6),
                     np.ones(len(JOINT_QP_GAINS)))
+    for nt in (0, 1):
+        joint_qp_tasks_mj(fn, model._address, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
+                          np.ascontiguousarray(M[:n, :n]), np.zeros(n), q_ref, np.zeros(n), np.zeros(n), np.ones(n),
+                          np.full(nt, 2, np.int64), np.zeros((nt, 3)), np.zeros((nt, 3)), np.zeros((nt, 3)),
+                          np.ones(nt), bodies, np.zeros(nc, np.int64), rng.normal(size=(nc, 3)), np.array([0.0, 0.01]),
+                          pos, np.zeros(3), np.zeros(3), pyramid, np.zeros(0, np.bool_), np.arange(6, n),
+                          np.ones(n - 6), np.ones(len(JOINT_QP_GAINS)))

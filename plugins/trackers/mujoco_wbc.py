@@ -197,10 +197,13 @@ class _Episode:
         from physmodpo_core.tracking import FailureMonitor, Reference, foot_contacts_from_reference
 
         from . import _wbc_kernels
-        from ._wbc import Contacts, ReferenceBodies, WBCGains, WholeBodyController
+        from ._wbc import Contacts, PointTasks, ReferenceBodies, WBCGains, WholeBodyController
 
         self.mj = mujoco
         self._kernels, self._contacts_type = _wbc_kernels, Contacts  # (imported here: the plugin loads without numba)
+        self._point_tasks = PointTasks
+        self._no_tasks = PointTasks(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
+                                    np.zeros(0))
         self.emb, self.model, self.p = embodiment, model, params
         self.motion = reference  # what the errors are measured against
         gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
@@ -466,19 +469,29 @@ class _Episode:
 
     def cart_tasks(self, data, t: float, contacts, shift=None):
         """Cartesian tasks: swing feet (shifted by capture-point stepping and a plan's ``shift``) and,
-        in masked mode, the controlled targets."""
-        tasks = []
+        in masked mode, the controlled targets (a list of tuples; else :class:`PointTasks`)."""
         supporting = set(contacts.bodies.tolist())
+        swing = [(k, b) for k, b in enumerate(self.ctrl.feet) if b not in supporting]
+        if not swing and not self.p.masked:
+            return self._no_tasks
         off = self.step_offset(data, t) if len(supporting) < len(self.ctrl.feet) else np.zeros(3)
         if shift is not None:
             off = off + shift
-        for k, b in enumerate(self.ctrl.feet):
-            if b not in supporting:
+        if self.p.masked:
+            tasks = []
+            for k, b in swing:
                 pos, vel, acc = self.foot_ref[k].at(t)
                 tasks.append((b, pos + off, vel, acc, self.p.w_foot))
-        if self.p.masked:
-            tasks.extend(self.target_tasks(t))
-        return tasks
+            return tasks + self.target_tasks(t)
+        n = len(swing)
+        out = self._point_tasks(np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+                                np.full(n, float(self.p.w_foot)))
+        for i, (k, b) in enumerate(swing):
+            pva = self.foot_ref[k].rows_at(t)
+            out.bodies[i] = b
+            out.pos[i] = pva[0] + off
+            out.vel[i], out.acc[i] = pva[1], pva[2]
+        return out
 
     def bad_contact(self, data, frame: int) -> str:
         """Name of a non-foot body touching the floor where the reference body is not near it."""
