@@ -451,3 +451,28 @@ def test_foot_orientation_tasks_follow_the_cleaned_reference_feet():
         assert np.array_equal(omega, _angular_velocity(ep.target.world_rotations[:, j], clip.fps)[0])
     assert tracker.track(clip, emb).motion.n_frames > 0
     assert reg.create("tracker", "mujoco-wbc", {"w_foot_orientation": 5.0}).track(clip, emb).motion.n_frames > 10
+
+
+def test_kernels_calling_mujoco_refuse_a_body_id_out_of_range():
+    """A contact or task on a body the model does not have is an IndexError, not MuJoCo reading past its arrays."""
+    import mujoco
+
+    from physmodpo_plugins.trackers._wbc import Contacts, PointTasks
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    model = get_registry().create("tracker", "mujoco-wbc", {})._model(emb)[0]
+    ctrl = WholeBodyController(emb, model, WBCGains())
+    data = mujoco.MjData(model)
+    data.qpos[:] = emb.rest_qpos()
+    mujoco.mj_forward(model, data)
+    with pytest.raises(IndexError):
+        ctrl._contact_rows(data, Contacts([model.nbody], [[0.0, 0.0, 0.0]]))
+    q = data.qpos.copy()
+    com = (data.subtree_com[1].copy(), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    foot = ctrl.feet[0]
+    good = Contacts([foot], [data.xpos[foot]])
+    tasks = PointTasks([model.nbody], np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), [1.0])
+    with pytest.raises(IndexError):
+        ctrl.solve(data, q, np.zeros(model.nv), np.zeros(model.nv), good, tasks, com_ref=com)
+    tau, qacc, info = ctrl.solve(data, q, np.zeros(model.nv), np.zeros(model.nv), good, com_ref=com)
+    assert np.all(np.isfinite(tau)) and info["n_contacts"] == 1

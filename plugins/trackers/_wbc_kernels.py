@@ -519,6 +519,8 @@ def contact_rows_mj(fn, m, d, order, xpos, k, pts, v, heights, damping, stiffnes
     origins = np.empty((nb, 3))
     for i in range(nb):
         b = order[i]
+        if b < 0 or b >= xpos.shape[0]:  # MuJoCo would read past its arrays
+            raise IndexError("contact body id out of range")
         point = xpos.ctypes.data + 3 * 8 * b  # xpos[b]
         _call_pppppi(fn[_JAC], (m, d, JP[i].ctypes.data, JR[i].ctypes.data, point, b))
         _call_pppppi(fn[_JACDOT], (m, d, JDP[i].ctypes.data, JDR[i].ctypes.data, point, b))
@@ -603,6 +605,8 @@ def point_task_rows_mj(fn, m, d, xpos, qvel, bodies, pos, vel, acc, weight, kp, 
     jacp, jdp = np.empty((3, nv)), np.empty((3, nv))
     for i in range(n):
         b = bodies[i]
+        if b < 0 or b >= xpos.shape[0]:  # MuJoCo would read past its arrays
+            raise IndexError("task body id out of range")
         point = xpos.ctypes.data + 3 * 8 * b  # xpos[b]
         _call_pppppi(fn[_JAC], (m, d, jacp.ctypes.data, 0, point, b))
         _call_pppppi(fn[_JACDOT], (m, d, jdp.ctypes.data, 0, point, b))
