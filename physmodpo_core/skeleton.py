@@ -94,6 +94,8 @@ class Skeleton:
         return pos
 
     def same_as(self, other: "Skeleton") -> bool:
+        if other is self:
+            return True
         return (self.joint_names == other.joint_names and self.parents == other.parents
                 and np.allclose(self.offsets, other.offsets, atol=1e-9))
 

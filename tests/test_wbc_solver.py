@@ -340,8 +340,9 @@ def test_kernels_calling_mujoco_give_the_bindings_results(monkeypatch):
         assert np.array_equal(direct.diagnostics["body_pos_error"], bound.diagnostics["body_pos_error"])
 
 def test_a_tracker_reusing_its_simulation_data_tracks_as_a_new_one():
-    """A tracker keeps its ``MjData`` between tracks (reset when taken): clips tracked one after another
-    by one tracker come out bitwise as each tracked by a new tracker, lookahead rollouts included."""
+    """A tracker keeps its ``MjData`` and controller between tracks (reset when taken): clips tracked one
+    after another by one tracker come out bitwise as each tracked by a new tracker, lookahead rollouts
+    included."""
     from physmodpo_core.data.dataset import load_default
 
     reg = get_registry()
@@ -354,6 +355,12 @@ def test_a_tracker_reusing_its_simulation_data_tracks_as_a_new_one():
             alone = reg.create("tracker", "mujoco-wbc", params).track(m, emb)
             assert np.array_equal(r.motion.positions, alone.motion.positions)
         assert len(shared._spare) == 1 and len(next(iter(shared._spare.values()))[1]) == (2 if params else 1)
+        (kept,) = next(iter(shared._spare_controllers.values()))[1]  # and its controller, warm starts forgotten
+        assert kept._warm
+        from physmodpo_plugins.trackers.mujoco_wbc import _Episode
+
+        model = shared._model(emb)[0]
+        assert _Episode(emb, model, clips[0], None, shared.params, ctrl=kept).ctrl is kept and not kept._warm
     # what a kept one is handed out as: a new one's state, whatever the last track left in it
     import mujoco
 

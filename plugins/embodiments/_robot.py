@@ -394,6 +394,16 @@ class RobotEmbodiment(PyBulletAccess):
             raise ValueError(f"motion {motion.name!r} is on skeleton {motion.skeleton.name!r}, not {self.name!r}; "
                              "retarget it first")
 
+    @cached_property
+    def _root_rest_quats(self) -> tuple[np.ndarray, np.ndarray]:
+        """The root body's rest rotation and its inverse as quaternions (read-only; the conversions use them)."""
+        from physmodpo_core.rotations import matrix_to_quat
+
+        out = matrix_to_quat(self._rest_rot[0]), matrix_to_quat(self._rest_rot[0].T)
+        for q in out:
+            q.setflags(write=False)
+        return out
+
     def motion_to_qpos(self, motion) -> np.ndarray:
         """MuJoCo qpos (T, nq) of a motion on :attr:`skeleton` (hinge angles by projection on the hinge axes).
 
@@ -402,13 +412,13 @@ class RobotEmbodiment(PyBulletAccess):
         each axis is kept. Each angle is the turn within pi of its joint range's
         centre (H1's shoulder yaw spans more than 2 pi - 1.3 rad); not clipped.
         """
-        from physmodpo_core.rotations import matrix_to_quat, quat_canonical, quat_mul
+        from physmodpo_core.rotations import quat_canonical, quat_mul
 
         self._check_skeleton(motion)
         rot = np.asarray(motion.rotations)
         qpos = np.zeros((motion.n_frames, self.nq))
         qpos[:, :3] = motion.root_pos
-        root_rest = matrix_to_quat(self._rest_rot[0])
+        root_rest = self._root_rest_quats[0]
         qpos[:, 3:7] = quat_canonical(quat_mul(rot[:, 0], np.broadcast_to(root_rest, rot[:, 0].shape)))
         ks = np.nonzero(self._hinge_qadr >= 0)[0]
         w = rot[:, ks, 0]
@@ -421,7 +431,7 @@ class RobotEmbodiment(PyBulletAccess):
 
     def qpos_to_motion(self, qpos, fps: float, name: str = ""):
         """Inverse of :meth:`motion_to_qpos`: (T, nq) or (nq,) qpos to a motion (raw qpos in ``extras["qpos"]``)."""
-        from physmodpo_core.rotations import matrix_to_quat, quat_mul, quat_normalize
+        from physmodpo_core.rotations import quat_mul, quat_normalize
         from physmodpo_core.types import Motion
 
         qpos = np.atleast_2d(np.asarray(qpos, dtype=np.float64))
@@ -430,7 +440,7 @@ class RobotEmbodiment(PyBulletAccess):
         T, J = qpos.shape[0], len(self.body_names)
         rot = np.zeros((T, J, 4))
         rot[..., 0] = 1.0
-        root_rest_inv = matrix_to_quat(self._rest_rot[0].T)
+        root_rest_inv = self._root_rest_quats[1]
         rot[:, 0] = quat_mul(quat_normalize(qpos[:, 3:7]), np.broadcast_to(root_rest_inv, (T, 4)))
         ks = np.nonzero(self._hinge_qadr >= 0)[0]
         half = 0.5 * qpos[:, self._hinge_qadr[ks]]

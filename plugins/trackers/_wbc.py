@@ -208,7 +208,7 @@ class WholeBodyController:
         import mujoco
 
         self.mj = mujoco
-        self.model = model
+        self.embodiment, self.model = embodiment, model
         self.g = gains
         self.nv = model.nv
         self.feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, embodiment.body_of_joint.get(f, f)
@@ -260,6 +260,11 @@ class WholeBodyController:
                    "torque_limit_passes": int(gains.torque_limit_passes), "kp_f": self.kp_f, "kd_f": self.kd_f}
         self._qp_gains = np.array([float(scalars[k]) for k in JOINT_QP_GAINS])
         self._fused = self._fn is not None and not gains.w_angmom > 0
+
+    def reset(self) -> None:
+        """Forgets the warm starts of earlier steps: the controller then behaves as a new one (what it keeps
+        besides, the contact-row layouts, only saves work)."""
+        self._warm = {}
 
     # ------------------------------------------------------------------ pieces
     def sole_world(self, data, k: int) -> np.ndarray:

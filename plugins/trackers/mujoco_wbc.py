@@ -190,7 +190,7 @@ def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_fr
 class _Episode:
     """State shared by the MuJoCo and PyBullet episode loops (simulator-neutral parts)."""
 
-    def __init__(self, embodiment, model, reference, condition, params: WBCParams, scratch=None):
+    def __init__(self, embodiment, model, reference, condition, params: WBCParams, scratch=None, ctrl=None):
         import mujoco
 
         from physmodpo_core.diagnostics import body_ids
@@ -211,7 +211,11 @@ class _Episode:
                          com_freq=params.com_freq, cop_margin=params.cop_margin, joint_qp=params.joint_qp,
                          w_com=params.w_com, w_angmom=params.w_angmom,
                          torque_limit_passes=params.torque_limit_passes, w_torque_limit=params.w_torque_limit)
-        self.ctrl = WholeBodyController(embodiment, model, gains)
+        if ctrl is not None and ctrl.model is model and ctrl.g == gains and ctrl.embodiment is embodiment:
+            ctrl.reset()  # one kept from an earlier episode (built the same way)
+        else:
+            ctrl = WholeBodyController(embodiment, model, gains)
+        self.ctrl = ctrl
         skel = embodiment.skeleton
         self.body_ids = np.asarray(body_ids(embodiment, model), dtype=np.int64)
         self.body_slot = {}
@@ -768,6 +772,7 @@ class MujocoWBC:
         self.name = name
         self._models: dict[int, tuple] = {}
         self._spare: dict[int, tuple] = {}  # id(model) -> (model, MjData kept from finished tracks)
+        self._spare_controllers: dict[int, tuple] = {}  # id(model) -> (model, controllers of finished episodes)
 
     def _data(self, model):
         """An ``MjData`` of ``model`` in its reset state (``mj_resetData``, the state a new one starts in),
@@ -784,6 +789,11 @@ class MujocoWBC:
 
     def _release(self, model, *datas) -> None:
         self._spare.setdefault(id(model), (model, []))[1].extend(datas)
+
+    def _controller(self, model):
+        """A controller kept from a finished episode on ``model`` (the episode resets it), or None."""
+        kept = self._spare_controllers.get(id(model))
+        return kept[1].pop() if kept is not None and kept[1] else None
 
     def _model(self, embodiment):
         key = id(embodiment)
@@ -825,7 +835,7 @@ class MujocoWBC:
 
         model, kp, kd = self._model(embodiment)
         data = self._data(model)  # the controller's view of the body (the plant itself in MuJoCo)
-        ep = _Episode(embodiment, model, reference, condition, self.params, scratch=data)
+        ep = _Episode(embodiment, model, reference, condition, self.params, scratch=data, ctrl=self._controller(model))
         mujoco.mj_resetData(model, data)  # (the episode's set-up used it as scratch)
         plant = self._plant(embodiment, model, kp, kd)
         planner = _Lookahead(self, ep, self._rollout_model(embodiment, model), kp, kd, int(info.get("seed", 0))) \
@@ -873,6 +883,7 @@ class MujocoWBC:
             self._release(model, data)
             if planner is not None:
                 self._release(planner.model, planner.scratch)
+            self._spare_controllers.setdefault(id(model), (model, []))[1].append(ep.ctrl)
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "physics_seconds": plant.physics_seconds, "control_steps": step,
                      "reference_limit_clipped": ep.ref.limit_clipped})
