@@ -483,3 +483,12 @@ def test_kernels_calling_mujoco_refuse_a_body_id_out_of_range():
         ctrl.solve(data, q, np.zeros(model.nv), np.zeros(model.nv), good, tasks, com_ref=com)
     tau, qacc, info = ctrl.solve(data, q, np.zeros(model.nv), np.zeros(model.nv), good, com_ref=com)
     assert np.all(np.isfinite(tau)) and info["n_contacts"] == 1
+
+
+def test_frame_gradient_is_numpys_gradient():
+    from physmodpo_plugins.trackers._wbc import frame_gradient
+
+    rng = np.random.default_rng(4)
+    for shape in [(2,), (3,), (2, 3), (9, 3), (40, 2, 3)]:
+        x = rng.normal(size=shape) * 10.0 ** rng.uniform(-3, 3, size=shape)
+        assert np.array_equal(frame_gradient(x), np.gradient(x, axis=0))

@@ -42,7 +42,8 @@ from ._wbc_kernels import (JOINT_QP_GAINS, bounded_qp_kernel, com_feedback_mj, c
                            desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, joint_qp_mj,
                            joint_qp_tasks_mj, mujoco_functions, schur_stage, torques_kernel)
 
-__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "PointTasks", "CONSTRAINT_REG"]
+__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "PointTasks", "CONSTRAINT_REG",
+           "frame_gradient"]
 
 #: Regularisation of the equality constraints in the KKT solves (dynamics rows and no-slip contact
 #: rows): ``E x - e = -CONSTRAINT_REG * multipliers``. Three sole points per rigid foot give nine
@@ -82,6 +83,17 @@ class WBCGains:
     w_torque_limit: float = 1e5
 
 
+def frame_gradient(x: np.ndarray) -> np.ndarray:
+    """``np.gradient(x, axis=0)`` for two frames or more (central differences, one-sided at the ends), with
+    the same results and without its general machinery (a tenth of a track's set-up on short clips)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    out[1:-1] = (x[2:] - x[:-2]) / 2.0
+    out[0] = (x[1] - x[0]) / 1.0
+    out[-1] = (x[-1] - x[-2]) / 1.0
+    return out
+
+
 class ReferenceBodies:
     """Reference positions, velocities and accelerations of chosen bodies, from the reference's FK."""
 
@@ -91,8 +103,8 @@ class ReferenceBodies:
         p = gaussian_smooth(np.asarray(positions, dtype=np.float64), smooth_frames, edge)
         self.fps = fps
         self.pos = p
-        self.vel = np.gradient(p, axis=0) * fps if len(p) > 1 else np.zeros_like(p)
-        self.acc = np.gradient(self.vel, axis=0) * fps if len(p) > 1 else np.zeros_like(p)
+        self.vel = frame_gradient(p) * fps if len(p) > 1 else np.zeros_like(p)
+        self.acc = frame_gradient(self.vel) * fps if len(p) > 1 else np.zeros_like(p)
         self._stack = np.stack([self.pos, self.vel, self.acc], 1)  # (T, 3, ...)
         self._at = TimeCache()  # t -> interpolated (3, ...)
 

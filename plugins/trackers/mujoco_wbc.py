@@ -187,6 +187,11 @@ def ground_planted_feet(sole_heights: np.ndarray, contact: np.ndarray, smooth_fr
     return np.clip(gaussian_smooth(off[:, None], smooth_frames)[:, 0], -limit, limit)
 
 
+def _norms(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=-1)`` of a real array, without its overhead (the same results)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
+
+
 class _Episode:
     """State shared by the MuJoCo and PyBullet episode loops (simulator-neutral parts)."""
 
@@ -197,7 +202,7 @@ class _Episode:
         from physmodpo_core.tracking import FailureMonitor, Reference, foot_contacts_from_reference
 
         from . import _wbc_kernels
-        from ._wbc import Contacts, PointTasks, ReferenceBodies, WBCGains, WholeBodyController
+        from ._wbc import Contacts, PointTasks, ReferenceBodies, WBCGains, WholeBodyController, frame_gradient
 
         self.mj = mujoco
         self._kernels, self._contacts_type = _wbc_kernels, Contacts  # (imported here: the plugin loads without numba)
@@ -225,7 +230,7 @@ class _Episode:
         # reference foot contacts from the reference's own FK
         ref_pos = reference.positions
         heights = np.stack([self._ref_sole_heights(k) for k in range(len(embodiment.feet))], -1)
-        speeds = np.stack([np.linalg.norm(np.gradient(ref_pos[:, j, :2], axis=0) * reference.fps, axis=-1)
+        speeds = np.stack([_norms(frame_gradient(ref_pos[:, j, :2]) * reference.fps)
                            if reference.n_frames > 1 else np.zeros(1) for j in self.foot_joint], -1)
         self.ref_contact = foot_contacts_from_reference(heights, speeds, params.contact_height,
                                                         params.contact_speed)
@@ -774,16 +779,18 @@ class MujocoWBC:
         self._spare: dict[int, tuple] = {}  # id(model) -> (model, MjData kept from finished tracks)
         self._spare_controllers: dict[int, tuple] = {}  # id(model) -> (model, controllers of finished episodes)
 
-    def _data(self, model):
+    def _data(self, model, reset: bool = True):
         """An ``MjData`` of ``model`` in its reset state (``mj_resetData``, the state a new one starts in),
         kept from a finished track where there is one: making one costs about 0.4 ms, a tenth of a
-        short clip's tracking. Hand it back with :meth:`_release`."""
+        short clip's tracking. With ``reset`` False a kept one comes as it was left (for scratch work
+        followed by a reset). Hand it back with :meth:`_release`."""
         import mujoco
 
         kept = self._spare.get(id(model))
         if kept is not None and kept[1]:
             data = kept[1].pop()
-            mujoco.mj_resetData(model, data)
+            if reset:
+                mujoco.mj_resetData(model, data)
             return data
         return mujoco.MjData(model)
 
@@ -834,7 +841,7 @@ class MujocoWBC:
         from physmodpo_core.tracking import assemble_result
 
         model, kp, kd = self._model(embodiment)
-        data = self._data(model)  # the controller's view of the body (the plant itself in MuJoCo)
+        data = self._data(model, reset=False)  # the controller's view of the body (the plant itself in MuJoCo)
         ep = _Episode(embodiment, model, reference, condition, self.params, scratch=data, ctrl=self._controller(model))
         mujoco.mj_resetData(model, data)  # (the episode's set-up used it as scratch)
         plant = self._plant(embodiment, model, kp, kd)
