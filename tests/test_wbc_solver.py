@@ -492,3 +492,35 @@ def test_frame_gradient_is_numpys_gradient():
     for shape in [(2,), (3,), (2, 3), (9, 3), (40, 2, 3)]:
         x = rng.normal(size=shape) * 10.0 ** rng.uniform(-3, 3, size=shape)
         assert np.array_equal(frame_gradient(x), np.gradient(x, axis=0))
+
+
+def test_compiled_interpolation_gives_the_references_values():
+    """The compiled interpolation of the controller's reference (and of its body targets) gives bitwise
+    the values of :class:`Reference` (and of the NumPy path): on frames, between them, and with a root
+    turning fast enough for slerp's trigonometric branch."""
+    import mujoco
+
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_core.rotations import quat_mul
+    from physmodpo_core.tracking import Reference
+    from physmodpo_plugins.trackers._wbc import CompiledReference, ReferenceBodies
+
+    emb = get_registry().create("embodiment", "smpl", {})
+    model = mujoco.MjModel.from_xml_string(emb.mjcf())
+    m = load_default("test")[0].slice(0, 30)
+    turn = np.stack([np.cos(0.3 * np.arange(30)), np.zeros(30), np.zeros(30), np.sin(0.3 * np.arange(30))], -1)
+    rot = m.rotations.copy()
+    rot[:, 0] = quat_mul(turn, rot[:, 0])  # 34 degrees a frame about z
+    spun = m.replace(rotations=rot)
+    times = [0.0, 0.01, 1 / 60, 0.5, 13.5 / 30, 29 / 30, 1.0, 2.0, -0.1] + list(np.arange(0, 1.0, 1 / 60))
+    for motion in (m, spun):
+        plain, compiled = Reference(emb, model, motion), CompiledReference(emb, model, motion)
+        for t in times:
+            for a, b in zip(plain.at(t), compiled.at(t)):
+                assert np.array_equal(a, b), t
+        bodies = ReferenceBodies(motion.positions[:, 0], motion.fps)
+        numpy_path = ReferenceBodies(motion.positions[:, 0], motion.fps)
+        numpy_path._compiled = False
+        assert bodies._compiled
+        for t in times:
+            assert all(np.array_equal(a, b) for a, b in zip(bodies.at(t), numpy_path.at(t)))

@@ -36,14 +36,15 @@ from scipy.optimize import nnls
 
 from physmodpo_core.feet import clamp_to_polygon
 from physmodpo_core.rotations import matrix_to_quat, quat_to_axis_angle
-from physmodpo_core.tracking import TimeCache, interpolation_point
+from physmodpo_core.tracking import Reference, TimeCache, interpolation_point
 
 from ._wbc_kernels import (JOINT_QP_GAINS, bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
                            desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, joint_qp_mj,
-                           joint_qp_tasks_mj, mujoco_functions, schur_stage, torques_kernel)
+                           joint_qp_tasks_mj, mujoco_functions, reference_at_kernel, bodies_at_kernel, schur_stage,
+                           torques_kernel)
 
-__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "Contacts", "PointTasks", "CONSTRAINT_REG",
-           "frame_gradient"]
+__all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CompiledReference", "Contacts", "PointTasks",
+           "CONSTRAINT_REG", "frame_gradient"]
 
 #: Regularisation of the equality constraints in the KKT solves (dynamics rows and no-slip contact
 #: rows): ``E x - e = -CONSTRAINT_REG * multipliers``. Three sole points per rigid foot give nine
@@ -107,6 +108,7 @@ class ReferenceBodies:
         self.acc = frame_gradient(self.vel) * fps if len(p) > 1 else np.zeros_like(p)
         self._stack = np.stack([self.pos, self.vel, self.acc], 1)  # (T, 3, ...)
         self._at = TimeCache()  # t -> interpolated (3, ...)
+        self._compiled = self._stack.ndim == 3  # (T, 3, k): interpolated by bodies_at_kernel
 
     def at(self, t: float):
         """(pos, vel, acc) at time ``t`` seconds, linearly interpolated (clamped to the clip); fresh arrays."""
@@ -117,9 +119,23 @@ class ReferenceBodies:
         """(3, ...) pos, vel and acc at time ``t``, as :meth:`at`, but the kept array itself: read, not changed."""
         hit = self._at.get(t)
         if hit is None:
+            if self._compiled:
+                return self._at.put(t, bodies_at_kernel(self._stack, float(t), float(self.fps)))
             i0, w = interpolation_point(t, self.fps, self._stack.shape[0])
             hit = self._at.put(t, (1 - w) * self._stack[i0] + w * self._stack[i0 + 1] if w else self._stack[i0])
         return hit
+
+
+class CompiledReference(Reference):
+    """:class:`~physmodpo_core.tracking.Reference` whose interpolation is compiled
+    (:func:`~physmodpo_plugins.trackers._wbc_kernels.reference_at_kernel`): the same values, a
+    fifth of the cost (the controller asks for a new time at every control step)."""
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hit = self._at.get(t)
+        if hit is None:
+            hit = self._at.put(t, reference_at_kernel(self.qpos, self.qvel, self.qacc, float(t), self.fps))
+        return hit[0].copy(), hit[1].copy(), hit[2].copy()
 
 
 def _full_inertia(mj, model, data, out: np.ndarray) -> None:

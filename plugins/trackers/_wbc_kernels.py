@@ -19,6 +19,8 @@ int64 indices); the callers convert to those, so that no call compiles a second 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
@@ -30,7 +32,7 @@ __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "c
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
            "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
            "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS", "point_task_rows_mj",
-           "joint_qp_tasks_mj"]
+           "joint_qp_tasks_mj", "interpolation_kernel", "reference_at_kernel", "bodies_at_kernel"]
 
 
 # ---------------------------------------------------------------------------------------------- MuJoCo's C functions
@@ -758,6 +760,56 @@ def frame_check_kernel(qpos, qvel, xpos, body_ids, ref_pos, ref_quat):
     return 0, total / len(body_ids), np.arccos(c)
 
 
+@njit(cache=True, error_model="numpy")
+def interpolation_kernel(t, fps, n):
+    """:func:`~physmodpo_core.tracking.interpolation_point`, compiled: ``(i0, w)``."""
+    u = min(max(t * fps, 0.0), n - 1.0)
+    i0 = int(u)
+    w = u - i0
+    if w < 1e-12 or i0 + 1 >= n:
+        return i0, 0.0
+    return i0, w
+
+
+@njit(cache=True, error_model="numpy")
+def _slerp_kernel(q0, q1, w):
+    """``physmodpo_core.tracking._slerp``, compiled (the same operations in the same order)."""
+    dot = np.dot(q0, q1)
+    if dot < 0.0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = (1.0 - w) * q0 + w * q1
+    else:
+        theta = math.acos(min(dot, 1.0))
+        s = math.sin(theta)
+        q = (math.sin((1.0 - w) * theta) / s) * q0 + (math.sin(w * theta) / s) * q1
+    return q / math.sqrt(np.dot(q, q))
+
+
+@njit(cache=True, error_model="numpy")
+def reference_at_kernel(qpos, qvel, qacc, t, fps):
+    """(qpos, qvel, qacc) of a reference at time ``t``, as
+    :meth:`~physmodpo_core.tracking.Reference.at` interpolates them (linearly, the root quaternion by
+    slerp), in new arrays."""
+    i0, w = interpolation_kernel(t, fps, qpos.shape[0])
+    if not w:
+        return qpos[i0].copy(), qvel[i0].copy(), qacc[i0].copy()
+    i1 = i0 + 1
+    q = (1 - w) * qpos[i0] + w * qpos[i1]
+    q[3:7] = _slerp_kernel(qpos[i0, 3:7], qpos[i1, 3:7], w)
+    return q, (1 - w) * qvel[i0] + w * qvel[i1], (1 - w) * qacc[i0] + w * qacc[i1]
+
+
+@njit(cache=True, error_model="numpy")
+def bodies_at_kernel(stack, t, fps):
+    """(3, ...) pos, vel and acc rows of a :class:`~physmodpo_plugins.trackers._wbc.ReferenceBodies` stack
+    (T, 3, k) at time ``t``, linearly interpolated, in a new array."""
+    i0, w = interpolation_kernel(t, fps, stack.shape[0])
+    if not w:
+        return stack[i0].copy()
+    return (1 - w) * stack[i0] + w * stack[i0 + 1]
+
+
 def warm_up() -> None:
     """Compiles every kernel (into numba's cache) on a small problem with the controller's argument
     types, so that the first tracked motion does not wait for the compiler (``scripts/setup.sh``)."""
@@ -793,6 +845,9 @@ def warm_up() -> None:
                                        np.zeros(nv), np.ones(nv - 6), np.ones(nv - 6), 0.002, 8)
     torques_kernel(M, np.zeros(nv), np.zeros(nv), np.zeros(nv), np.arange(6, nv), np.ones(nv - 6))
     floor_contacts_kernel(np.zeros((2, 2), np.int32), np.array([True, False]), np.zeros(2, np.int32))
+    for t in (0.0, 0.05):
+        reference_at_kernel(np.tile(qpos, (3, 1)), np.zeros((3, nv)), np.zeros((3, nv)), t, 30.0)
+        bodies_at_kernel(np.zeros((3, 3, 3)), t, 30.0)
     fn = mujoco_functions()
     if fn is None:
         return

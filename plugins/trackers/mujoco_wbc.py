@@ -199,10 +199,11 @@ class _Episode:
         import mujoco
 
         from physmodpo_core.diagnostics import body_ids
-        from physmodpo_core.tracking import FailureMonitor, Reference, foot_contacts_from_reference
+        from physmodpo_core.tracking import FailureMonitor, foot_contacts_from_reference
 
         from . import _wbc_kernels
-        from ._wbc import Contacts, PointTasks, ReferenceBodies, WBCGains, WholeBodyController, frame_gradient
+        from ._wbc import (CompiledReference, Contacts, PointTasks, ReferenceBodies, WBCGains, WholeBodyController,
+                           frame_gradient)
 
         self.mj = mujoco
         self._kernels, self._contacts_type = _wbc_kernels, Contacts  # (imported here: the plugin loads without numba)
@@ -243,7 +244,7 @@ class _Episode:
         self._target_sole: dict[int, np.ndarray] = {}  # foot -> (T, P) sole-corner heights of the target
         self.target = reference.translated(np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
-        self.ref = Reference(embodiment, model, self.target, smooth_s=params.smooth_s, edge=params.smooth_edge)
+        self.ref = CompiledReference(embodiment, model, self.target, smooth_s=params.smooth_s, edge=params.smooth_edge)
         if params.release_height > 0:
             # a foot the reference lifts (flat, without a speed yet) is released once it has risen
             # off the cleaned floor: held down, it would fight the reference's knee and hip
