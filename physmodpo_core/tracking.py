@@ -96,15 +96,8 @@ class Reference:
         q[:, 3:7] = quat_normalize(gaussian_smooth(quat, sig, edge))
         q[:, 7:] = gaussian_smooth(q[:, 7:], sig, edge)
         n, nv = q.shape[0], model.nv
-        v = np.zeros((n, nv))
         dt = 1.0 / self.fps
-        tmp = np.zeros(nv)
-        for t in range(n):
-            a, b = max(t - 1, 0), min(t + 1, n - 1)
-            if a == b:
-                continue
-            mujoco.mj_differentiatePos(model, tmp, (b - a) * dt, q[a], q[b])
-            v[t] = tmp
+        v = self._velocities(model, q, dt)
         acc = np.zeros((n, nv))
         if n > 2:
             acc[1:-1] = (v[2:] - v[:-2]) / (2 * dt)
@@ -112,6 +105,23 @@ class Reference:
         self.qpos, self.qvel, self.qacc = q, v, acc
         self.duration = (n - 1) / self.fps
         self._at = TimeCache()  # t -> (qpos, qvel, qacc)
+
+    @staticmethod
+    def _velocities(model, q: np.ndarray, dt: float) -> np.ndarray:
+        """(T, nv) velocities of the positions ``q`` (T, nq) frames ``dt`` apart: ``mj_differentiatePos``
+        between frames ``t - 1`` and ``t + 1`` (one-sided at the ends)."""
+        import mujoco
+
+        n, nv = q.shape[0], model.nv
+        v = np.zeros((n, nv))
+        tmp = np.zeros(nv)
+        for t in range(n):
+            a, b = max(t - 1, 0), min(t + 1, n - 1)
+            if a == b:
+                continue
+            mujoco.mj_differentiatePos(model, tmp, (b - a) * dt, q[a], q[b])
+            v[t] = tmp
+        return v
 
     @property
     def n_frames(self) -> int:

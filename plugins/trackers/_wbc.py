@@ -41,7 +41,7 @@ from physmodpo_core.tracking import Reference, TimeCache, interpolation_point
 from ._wbc_kernels import (JOINT_QP_GAINS, bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
                            desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, joint_qp_mj,
                            joint_qp_tasks_mj, mujoco_functions, reference_at_kernel, bodies_at_kernel, schur_stage,
-                           torques_kernel)
+                           torques_kernel, central_velocities_mj)
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CompiledReference", "Contacts", "PointTasks",
            "CONSTRAINT_REG", "frame_gradient"]
@@ -129,7 +129,16 @@ class ReferenceBodies:
 class CompiledReference(Reference):
     """:class:`~physmodpo_core.tracking.Reference` whose interpolation is compiled
     (:func:`~physmodpo_plugins.trackers._wbc_kernels.reference_at_kernel`): the same values, a
-    fifth of the cost (the controller asks for a new time at every control step)."""
+    fifth of the cost (the controller asks for a new time at every control step); its velocities
+    come from ``mj_differentiatePos`` called in a compiled loop
+    (:func:`~physmodpo_plugins.trackers._wbc_kernels.central_velocities_mj`)."""
+
+    @staticmethod
+    def _velocities(model, q: np.ndarray, dt: float) -> np.ndarray:
+        fn = mujoco_functions() if hasattr(model, "_address") else None
+        if fn is None or not q.flags.c_contiguous:
+            return Reference._velocities(model, q, dt)
+        return central_velocities_mj(fn, model._address, q, float(dt), int(model.nv))
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         hit = self._at.get(t)

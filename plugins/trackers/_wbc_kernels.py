@@ -32,7 +32,8 @@ __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "c
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
            "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
            "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS", "point_task_rows_mj",
-           "joint_qp_tasks_mj", "interpolation_kernel", "reference_at_kernel", "bodies_at_kernel"]
+           "joint_qp_tasks_mj", "interpolation_kernel", "reference_at_kernel", "bodies_at_kernel",
+           "central_velocities_mj"]
 
 
 # ---------------------------------------------------------------------------------------------- MuJoCo's C functions
@@ -40,9 +41,9 @@ __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "c
 #: their arguments: ``p`` a pointer, ``i`` a C int
 MJ_FUNCTIONS = (("mj_jac", "pppppi"), ("mj_jacDot", "pppppi"), ("mju_negQuat", "pp"), ("mju_mulQuat", "ppp"),
                 ("mju_quat2Mat", "pp"), ("mju_subQuat", "ppp"), ("mj_jacSubtreeCom", "pppi"), ("mj_kinematics", "pp"),
-                ("mj_comPos", "pp"), ("mj_comVel", "pp"), ("mj_subtreeVel", "pp"))
+                ("mj_comPos", "pp"), ("mj_comVel", "pp"), ("mj_subtreeVel", "pp"), ("mj_differentiatePos", "ppdpp"))
 (_JAC, _JACDOT, _NEGQUAT, _MULQUAT, _QUAT2MAT, _SUBQUAT, _JACSUBTREECOM, _KINEMATICS, _COMPOS, _COMVEL,
- _SUBTREEVEL) = range(len(MJ_FUNCTIONS))
+ _SUBTREEVEL, _DIFFERENTIATEPOS) = range(len(MJ_FUNCTIONS))
 _FUNCTIONS: list = []  # the addresses, found once per process
 
 
@@ -84,22 +85,27 @@ def _find_functions():
 
 def _c_caller(spec: str):
     """An intrinsic ``call(address, (arg, ...))`` that calls the void C function at ``address`` (an
-    integer) with integer arguments, each a pointer (``p``: an address, such as ``a.ctypes.data``)
-    or a C int (``i``), as ``spec`` lists them."""
+    integer) with arguments each a pointer (``p``: an address, such as ``a.ctypes.data``), a C int
+    (``i``) or a double (``d``, a float), as ``spec`` lists them."""
 
     @intrinsic
     def call(typingctx, address, args):
         if not isinstance(address, types.Integer) or not isinstance(args, types.BaseTuple) or len(args) != len(spec):
             return None
+        if any(isinstance(a, types.Float) != (c == "d") for a, c in zip(args, spec)):
+            return None
 
         def codegen(context, builder, signature, llargs):
             ptr = ir.IntType(8).as_pointer()
-            fnty = ir.FunctionType(ir.VoidType(), [ptr if c == "p" else ir.IntType(32) for c in spec])
+            kinds = {"p": ptr, "i": ir.IntType(32), "d": ir.DoubleType()}
+            fnty = ir.FunctionType(ir.VoidType(), [kinds[c] for c in spec])
             fn = builder.inttoptr(llargs[0], fnty.as_pointer())
             values = []
             for i, c in enumerate(spec):
                 v = builder.extract_value(llargs[1], i)
-                if c == "p":
+                if c == "d":
+                    values.append(v)
+                elif c == "p":
                     values.append(builder.inttoptr(v, ptr))
                 elif v.type.width > 32:
                     values.append(builder.trunc(v, ir.IntType(32)))
@@ -117,6 +123,7 @@ _call_pppppi = _c_caller("pppppi")
 _call_pp = _c_caller("pp")
 _call_ppp = _c_caller("ppp")
 _call_pppi = _c_caller("pppi")
+_call_ppdpp = _c_caller("ppdpp")
 
 
 @njit(cache=True, error_model="numpy")
@@ -761,6 +768,21 @@ def frame_check_kernel(qpos, qvel, xpos, body_ids, ref_pos, ref_quat):
 
 
 @njit(cache=True, error_model="numpy")
+def central_velocities_mj(fn, m, q, dt, nv):
+    """(T, nv) velocities of the positions ``q`` (T, nq) frames ``dt`` apart: ``mj_differentiatePos``
+    between frames ``t - 1`` and ``t + 1`` (one-sided at the ends), as
+    :meth:`~physmodpo_core.tracking.Reference._velocities` takes them."""
+    n = q.shape[0]
+    v = np.zeros((n, nv))
+    for t in range(n):
+        a, b = max(t - 1, 0), min(t + 1, n - 1)
+        if a == b:
+            continue
+        _call_ppdpp(fn[_DIFFERENTIATEPOS], (m, v[t].ctypes.data, (b - a) * dt, q[a].ctypes.data, q[b].ctypes.data))
+    return v
+
+
+@njit(cache=True, error_model="numpy")
 def interpolation_kernel(t, fps, n):
     """:func:`~physmodpo_core.tracking.interpolation_point`, compiled: ``(i0, w)``."""
     u = min(max(t * fps, 0.0), n - 1.0)
@@ -870,6 +892,7 @@ def warm_up() -> None:
                     36.0, 12.0)
     centroidal_mj(fn, model._address, data._address, data.qpos, data.qvel, data.subtree_com, data.subtree_angmom,
                   np.tile(data.qpos, (2, 1)), np.zeros((2, n)))
+    central_velocities_mj(fn, model._address, np.tile(data.qpos, (3, 1)), 1 / 30, n)
     bodies = np.array([1, 2], np.int64)
     for U in (np.zeros((0, n)), rng.normal(size=(3, n))):
         joint_qp_mj(fn, model._address, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
