@@ -12,7 +12,7 @@ the same functions on the same data, so the same results. :class:`~physmodpo_plu
 tests hold the kernels to the dense KKT solve, to scipy's NNLS and to MuJoCo's point Jacobians.
 
 Compiled on first use and cached next to this file (``cache=True``): ``scripts/setup.sh``
-compiles them once (:func:`warm_up`, about 20 s), later processes load them in a fraction of
+compiles them once (:func:`warm_up`, about 25 s), later processes load them in a fraction of
 a second. Every kernel is compiled for one set of argument types (float64 C-order arrays,
 int64 indices); the callers convert to those, so that no call compiles a second version.
 """
