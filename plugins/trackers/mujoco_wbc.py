@@ -537,19 +537,19 @@ class _Episode:
                                           self.bad_contact(data, frame), frame)
         return ok, err
 
-    def predicted_ctrl(self, q0, v0, tau, qacc, kp, kd, n_sub: int, h: float) -> np.ndarray:
-        """(n_sub, nu) ctrl for the physics steps of a control interval (step ``k`` starts ``k h``
-        seconds into it).
+    def predicted_ctrl(self, data, tau, qacc, kp, kd, n_sub: int, h: float) -> np.ndarray:
+        """(n_sub, nu) ctrl for the physics steps of a control interval from the state ``data`` (step
+        ``k`` starts ``k h`` seconds into it).
 
         The actuators compute ``kp * (ctrl - q) - kd * qdot`` with the damping implicit (on the
         step's end velocity), so this ctrl gives exactly ``tau`` while the body follows the
         trajectory the controller predicted (``q0 + v0 s + qacc s^2 / 2``) and a PD correction
-        towards it otherwise. (Compiled: :func:`~physmodpo_plugins.trackers._wbc_kernels.predicted_ctrl_kernel`.)
+        towards it otherwise. (Compiled: :func:`~physmodpo_plugins.trackers._wbc_kernels.state_ctrl_kernel`.)
         """
-        from ._wbc_kernels import predicted_ctrl_kernel
-
-        return predicted_ctrl_kernel(q0, v0, np.ascontiguousarray(tau, dtype=np.float64), qacc[self.ctrl.act_dof],
-                                     kp, kd, float(h), int(n_sub))
+        c = self.ctrl
+        return self._kernels.state_ctrl_kernel(data.qpos, data.qvel, c.act_qpos, c.act_dof,
+                                               np.ascontiguousarray(tau, dtype=np.float64), qacc, kp, kd, float(h),
+                                               int(n_sub))
 
 
 def reference_wrench_residual(embodiment, reference, params: WBCParams | None = None) -> np.ndarray:
@@ -635,11 +635,7 @@ class _MujocoPlant:
     def advance(self, data, ep, tau, qacc, n_sub: int) -> None:
         """``n_sub`` physics steps under the controller's torques; ``begin`` must have run at this state."""
         mj, model = self.mj, self.model
-        c = ep.ctrl
-        # ep.predicted_ctrl from the state
-        ctrl = ep._kernels.state_ctrl_kernel(data.qpos, data.qvel, c.act_qpos, c.act_dof,
-                                             np.ascontiguousarray(tau, dtype=np.float64), qacc, self.kp, self.kd,
-                                             float(model.opt.timestep), int(n_sub))
+        ctrl = ep.predicted_ctrl(data, tau, qacc, self.kp, self.kd, n_sub, model.opt.timestep)
         out = data.ctrl
         clock, spent = time.perf_counter, 0.0
         for k in range(n_sub):
