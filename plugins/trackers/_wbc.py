@@ -225,6 +225,14 @@ class PointTasks:
         self.pos, self.vel, self.acc = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in (pos, vel, acc))
         self.weight = np.asarray(weight, dtype=np.float64).reshape(-1)
 
+    @classmethod
+    def from_arrays(cls, bodies: np.ndarray, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray,
+                    weight: np.ndarray) -> "PointTasks":
+        """Tasks from arrays already of the stored kinds ((n,) int64, (n, 3) and (n,) float64), kept as they are."""
+        out = cls.__new__(cls)
+        out.bodies, out.pos, out.vel, out.acc, out.weight = bodies, pos, vel, acc, weight
+        return out
+
     def __len__(self) -> int:
         return len(self.bodies)
 

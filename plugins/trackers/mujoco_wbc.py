@@ -494,8 +494,8 @@ class _Episode:
                 tasks.append((b, pos + off, vel, acc, self.p.w_foot))
             return tasks + self.target_tasks(t)
         n = len(swing)
-        out = self._point_tasks(np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
-                                np.full(n, float(self.p.w_foot)))
+        out = self._point_tasks.from_arrays(np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)),
+                                            np.empty((n, 3)), np.full(n, float(self.p.w_foot)))
         for i, (k, b) in enumerate(swing):
             pva = self.foot_ref[k].rows_at(t)
             out.bodies[i] = b
@@ -908,12 +908,11 @@ class MujocoWBC:
         q_ref, v_ref, a_ref = ep.ref.at(t)
         com = ep.centroidal_ref(t)
         if shift[0] or shift[1]:
-            q_ref = q_ref.copy()
-            q_ref[:2] += shift[:2]
+            q_ref[:2] += shift[:2]  # (a fresh array)
             if com is not None:
-                com = (com[0] + np.r_[shift[:2], 0.0],) + tuple(com[1:])
+                com = (com[0] + np.array((shift[0], shift[1], 0.0)),) + tuple(com[1:])
         contacts = ep.contacts(data, t)
-        foot_shift = np.r_[shift[2:4], 0.0] if (shift[2] or shift[3]) else None
+        foot_shift = np.array((shift[2], shift[3], 0.0)) if (shift[2] or shift[3]) else None
         return ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts, foot_shift),
                              joint_weight=self._joint_weight(ep), com_ref=com,
                              orient_tasks=ep.orient_tasks(t, contacts))
