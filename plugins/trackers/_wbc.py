@@ -40,7 +40,7 @@ from physmodpo_core.tracking import Reference, TimeCache, interpolation_point
 
 from ._wbc_kernels import (JOINT_QP_GAINS, bounded_qp_kernel, com_feedback_mj, contact_rows_kernel, contact_rows_mj,
                            desired_qacc_kernel, desired_qacc_mj, edge_columns, force_stage, joint_qp_mj,
-                           joint_qp_tasks_mj, mujoco_functions, reference_at_kernel, bodies_at_kernel, schur_stage,
+                           joint_qp_tasks_mj, model_functions, reference_at_kernel, bodies_at_kernel, schur_stage,
                            torques_kernel, central_velocities_mj)
 
 __all__ = ["WBCGains", "WholeBodyController", "ReferenceBodies", "CompiledReference", "Contacts", "PointTasks",
@@ -135,7 +135,7 @@ class CompiledReference(Reference):
 
     @staticmethod
     def _velocities(model, q: np.ndarray, dt: float) -> np.ndarray:
-        fn = mujoco_functions() if hasattr(model, "_address") else None
+        fn = model_functions(model)
         if fn is None or not q.flags.c_contiguous:
             return Reference._velocities(model, q, dt)
         return central_velocities_mj(fn, model._address, q, float(dt), int(model.nv))
@@ -295,7 +295,7 @@ class WholeBodyController:
         self._row_layouts: dict = {}  # contact bodies -> (bodies in order, slot per point, Jacobian buffers)
         # MuJoCo's C functions for the compiled kernels that call them (None: the same calls through the
         # Python bindings, with the same results)
-        self._fn = mujoco_functions() if hasattr(model, "_address") else None
+        self._fn = model_functions(model)
         self._m = model._address if self._fn is not None else 0
         # the joint QP's step in one compiled call (joint_qp_mj) where it has no angular-momentum task
         scalars = {"kp_r": self.kp_r, "kd_r": self.kd_r, "kp_j": self.kp_j, "kd_j": self.kd_j,
@@ -479,18 +479,23 @@ class WholeBodyController:
             t_des = (ang_rate_ref + self.g.angmom_damping * (ang_ref - L)) / self.mass
         else:
             mom, t_des = self._no_mom, np.zeros(3)
-        # warm-started from the previous step's active set on the same contacts (kept per simulation state,
-        # so that lookahead rollouts do not change the main loop's path)
-        key = contacts.bodies.tobytes()  # the contact set, keyed as in _contact_rows
-        kept = self._warm.get(id(data))
+        key, warm = self._warm_start(data, contacts)
         qacc, gen_f, residual, passive = force_stage(
             M, h, np.ascontiguousarray(Hb), np.ascontiguousarray(gb), np.ascontiguousarray(q0),
             np.ascontiguousarray(Q), Jc, self.pyramid, self.mass, target, float(self.g.w_com),
             np.ascontiguousarray(mom), t_des, float(self.g.w_angmom), float(self.g.force_reg),
-            kept[1] if kept is not None and kept[0] == key else self._no_warm, self.act_dof, self.tau_max,
-            int(self.g.torque_limit_passes), float(self.g.w_torque_limit))
-        self._warm[id(data)] = (key, passive)  # one active set per simulation state: its latest contact set's
+            warm, self.act_dof, self.tau_max, int(self.g.torque_limit_passes), float(self.g.w_torque_limit))
+        self._warm[id(data)] = (key, passive)
         return qacc, gen_f, residual
+
+    def _warm_start(self, data, contacts):
+        """``(key, active set)``: the contact set's key (as :meth:`_layout` keys it) and the force QP's
+        active set to start from, the previous step's on the same contacts, kept per simulation state
+        (so that lookahead rollouts do not change the main loop's path); store the new one as
+        ``self._warm[id(data)] = (key, passive)``: one per state, its latest contact set's."""
+        key = contacts.bodies.tobytes()
+        kept = self._warm.get(id(data))
+        return key, (kept[1] if kept is not None and kept[0] == key else self._no_warm)
 
     def _two_stage(self, data, M, h, a_des, W, U, g_extra, Jc, bc, contacts, com_ref):
         """Contact forces first (balance law or root wrench), then the accelerations under them."""
@@ -530,11 +535,11 @@ class WholeBodyController:
         """(nv, 4 nc) generalised forces of the friction-pyramid edges of every contact."""
         return edge_columns(Jc, self.pyramid, self.nv)
 
-    def _layout(self, contacts):
+    def _layout(self, contacts, key: bytes | None = None):
         """``(bodies in order, slot of each point's body, Jacobian buffers, the bodies as int64)`` of a
-        contact set, kept per set of contact bodies."""
+        contact set, kept per set of contact bodies (``key``: their bytes, where already at hand)."""
         bodies = contacts.bodies
-        key = bodies.tobytes()
+        key = bodies.tobytes() if key is None else key
         layout = self._row_layouts.get(key)
         if layout is None:
             order = list(dict.fromkeys(bodies.tolist()))  # each body once, in order of appearance
@@ -590,19 +595,18 @@ class WholeBodyController:
         h = data.qfrc_bias - data.qfrc_passive
         W = self.w_diag if joint_weight is None else joint_weight
         joint = bool(contacts) and com_ref is not None and self.g.joint_qp
-        if joint and self._fused and isinstance(cart_tasks, PointTasks) and not orient_tasks:
-            out = self._joint_qp_step(data, M, h, q_ref, v_ref, a_ref, W, None, cart_tasks, contacts, com_ref)
-            if out is not None:
-                tau, qacc, gen_f, residual, saturation = out
-                return tau, qacc, {"wrench_residual": residual, "n_contacts": len(contacts),
-                                   "torque_saturation": saturation, "contact_force_z": float(gen_f[2])}
-        U, g_extra = self._task_rows(data, cart_tasks, orient_tasks)
+        rows = None  # (U, g_extra) of the tasks, computed here unless the compiled step computes them
         if joint and self._fused:
-            out = self._joint_qp_step(data, M, h, q_ref, v_ref, a_ref, W, U, g_extra, contacts, com_ref)
+            in_kernel = isinstance(cart_tasks, PointTasks) and not orient_tasks
+            if not in_kernel:
+                rows = self._task_rows(data, cart_tasks, orient_tasks)
+            out = self._joint_qp_step(data, M, h, q_ref, v_ref, a_ref, W, contacts, com_ref,
+                                      cart_tasks if in_kernel else None, rows)
             if out is not None:
                 tau, qacc, gen_f, residual, saturation = out
                 return tau, qacc, {"wrench_residual": residual, "n_contacts": len(contacts),
                                    "torque_saturation": saturation, "contact_force_z": float(gen_f[2])}
+        U, g_extra = self._task_rows(data, cart_tasks, orient_tasks) if rows is None else rows
         a_des = self.desired_qacc(data, q_ref, v_ref, a_ref)
         # contact points: no-slip (zero acceleration) constraints and friction-pyramid forces
         if contacts:
@@ -641,29 +645,28 @@ class WholeBodyController:
             g_extra += weight * Jr.T @ r
         return (np.concatenate(rows) if rows else self._no_rows), g_extra
 
-    def _joint_qp_step(self, data, M, h, q_ref, v_ref, a_ref, W, U, g_extra, contacts, com_ref):
-        """:meth:`solve`'s joint-QP path in one compiled call (:func:`joint_qp_mj`; with ``U`` None,
-        ``g_extra`` is :class:`PointTasks` whose rows the call computes, :func:`joint_qp_tasks_mj`):
-        ``(tau, qacc, gen_f, residual, saturation)``, or None where the Schur stage failed (then the
-        step-by-step path runs)."""
-        layout = self._layout(contacts)
-        key = contacts.bodies.tobytes()
-        kept = self._warm.get(id(data))
-        warm = kept[1] if kept is not None and kept[0] == key else self._no_warm
+    def _joint_qp_step(self, data, M, h, q_ref, v_ref, a_ref, W, contacts, com_ref, tasks=None, rows=None):
+        """:meth:`solve`'s joint-QP path in one compiled call: with ``tasks`` (:class:`PointTasks`) the call
+        computes their rows too (:func:`joint_qp_tasks_mj`), else it takes ``rows``, the tasks' ``(U,
+        g_extra)`` (:func:`joint_qp_mj`). Returns ``(tau, qacc, gen_f, residual, saturation)``, or None
+        where the Schur stage failed (then the step-by-step path runs)."""
+        key, warm = self._warm_start(data, contacts)
+        layout = self._layout(contacts, key)
         W = np.ascontiguousarray(W, dtype=np.float64)
-        if U is None:
-            t = g_extra
+        if tasks is not None:
+            t = tasks
             ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_tasks_mj(
                 self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref,
                 v_ref, a_ref, W, t.bodies, t.pos, t.vel, t.acc, t.weight, layout[3], layout[1], contacts.points,
                 contacts.heights, com_ref[0], com_ref[1], com_ref[2], self.pyramid, warm, self.act_dof, self.tau_max,
                 self._qp_gains)
         else:
+            U, g_extra = rows
             ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_mj(
                 self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref,
                 v_ref, a_ref, W, U, g_extra, layout[3], layout[1], contacts.points, contacts.heights, com_ref[0],
                 com_ref[1], com_ref[2], self.pyramid, warm, self.act_dof, self.tau_max, self._qp_gains)
         if not ok:
             return None
-        self._warm[id(data)] = (key, passive)  # as _nnls_stage keeps it
+        self._warm[id(data)] = (key, passive)
         return tau, qacc, gen_f, residual, saturation

@@ -30,7 +30,7 @@ from physmodpo_core.tracking import DIVERGENCE_ROOT, DIVERGENCE_SPEED  # compile
 
 __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "contact_rows_kernel",
            "predicted_ctrl_kernel", "desired_qacc_kernel", "sole_contacts_kernel", "frame_check_kernel", "warm_up",
-           "MJ_FUNCTIONS", "mujoco_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
+           "MJ_FUNCTIONS", "mujoco_functions", "model_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
            "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS", "point_task_rows_mj",
            "joint_qp_tasks_mj", "interpolation_kernel", "reference_at_kernel", "bodies_at_kernel",
            "central_velocities_mj"]
@@ -58,6 +58,12 @@ def mujoco_functions():
     if not _FUNCTIONS:
         _FUNCTIONS.append(_find_functions())
     return _FUNCTIONS[0]
+
+
+def model_functions(model):
+    """:func:`mujoco_functions` for the kernels that take ``model``'s address (``model._address``), or None
+    where either is missing (the callers then go through the Python bindings)."""
+    return mujoco_functions() if hasattr(model, "_address") else None
 
 
 def _find_functions():
