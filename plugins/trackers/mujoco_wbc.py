@@ -764,6 +764,17 @@ class _Lookahead:
         return cands[best]
 
 
+def _take(pool: dict, model):
+    """One of the objects ``pool`` keeps for ``model`` (id(model) -> (model, list)), or None."""
+    kept = pool.get(id(model))
+    return kept[1].pop() if kept is not None and kept[1] else None
+
+
+def _keep(pool: dict, model, *objs) -> None:
+    """Keeps ``objs`` in ``pool`` for ``model`` (the model is held too, so that its id stays its own)."""
+    pool.setdefault(id(model), (model, []))[1].extend(objs)
+
+
 class MujocoWBC:
     """Whole-body tracker in MuJoCo (see the module docstring)."""
 
@@ -783,21 +794,19 @@ class MujocoWBC:
         followed by a reset). Hand it back with :meth:`_release`."""
         import mujoco
 
-        kept = self._spare.get(id(model))
-        if kept is not None and kept[1]:
-            data = kept[1].pop()
-            if reset:
-                mujoco.mj_resetData(model, data)
-            return data
-        return mujoco.MjData(model)
+        data = _take(self._spare, model)
+        if data is None:
+            return mujoco.MjData(model)
+        if reset:
+            mujoco.mj_resetData(model, data)
+        return data
 
     def _release(self, model, *datas) -> None:
-        self._spare.setdefault(id(model), (model, []))[1].extend(datas)
+        _keep(self._spare, model, *datas)
 
     def _controller(self, model):
         """A controller kept from a finished episode on ``model`` (the episode resets it), or None."""
-        kept = self._spare_controllers.get(id(model))
-        return kept[1].pop() if kept is not None and kept[1] else None
+        return _take(self._spare_controllers, model)
 
     def _model(self, embodiment):
         key = id(embodiment)
@@ -887,7 +896,7 @@ class MujocoWBC:
             self._release(model, data)
             if planner is not None:
                 self._release(planner.model, planner.scratch)
-            self._spare_controllers.setdefault(id(model), (model, []))[1].append(ep.ctrl)
+            _keep(self._spare_controllers, model, ep.ctrl)
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "physics_seconds": plant.physics_seconds, "control_steps": step,
                      "reference_limit_clipped": ep.ref.limit_clipped})
