@@ -162,7 +162,11 @@ def _sign_continuous(quat: np.ndarray) -> np.ndarray:
 
 def interpolation_point(t: float, fps: float, n: int) -> tuple[int, float]:
     """``(i0, w)``: time ``t`` (clamped to the clip of ``n`` frames) lies ``w`` of the way from frame
-    ``i0`` to the next; ``w`` is exactly 0 on a frame (and at the clip's end)."""
+    ``i0`` to the next; ``w`` is exactly 0 on a frame (and at the clip's end).
+
+    The whole-body trackers carry a compiled copy of this and of :func:`_slerp`
+    (``physmodpo_plugins.trackers._wbc_kernels``; numba cannot call these, and a jitted wrapper's
+    cache would not notice a change here); a test holds the two to the same values bitwise."""
     u = min(max(t * fps, 0.0), n - 1.0)
     i0 = int(u)
     w = u - i0
