@@ -1,8 +1,10 @@
 """Predictive sampling in the whole-body tracker (``lookahead_samples``): balance with lookahead.
 
-The reactive controller loses a real walking clip (dataset-2 walk-turn-right, normal) after one
-second: the body drifts from the reference and falls. Rolling candidate target shifts forward
-in a copy of the simulation lets it step and lean back.
+The reactive controller loses a real walking clip (dataset-2 walk-turn-left, exhausted) within 1.5
+seconds: the body drifts from the reference and falls. Rolling candidate target shifts forward in a
+copy of the simulation lets it step and lean back. (The clip was walk-turn-right, normal, until
+the swinging legs followed their feet rather than their captured angles: the reactive controller
+now holds that one; see ``tests/test_swing_legs.py``.)
 """
 
 import numpy as np
@@ -21,8 +23,8 @@ def smpl():
 def walk():
     from physmodpo_core.data.dataset import load_default
 
-    m = next(m for m in load_default("test") if m.name == "dataset-2_walk-turn-right_normal_006")
-    return m.slice(0, 40)
+    m = next(m for m in load_default("test") if m.name == "dataset-2_walk-turn-left_exhausted_030")
+    return m.slice(0, 60)
 
 
 def _track(params: dict, motion, emb):

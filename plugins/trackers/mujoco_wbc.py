@@ -44,12 +44,14 @@ class WBCParams:
     smooth_edge: str = "linear"  #: ... its padding at the clip ends: "linear" (unbiased for a moving body) or "replicate"
     root_freq: float = 8.0  #: root feedback natural frequency, rad/s
     joint_freq: float = 12.0
-    foot_freq: float = 10.0
+    foot_freq: float = 15.0  #: swing-foot task (was 10 while the swinging legs' joints kept their full weight)
     target_freq: float = 8.0  #: masked mode: controlled-target feedback
     w_root: float = 10.0
     w_joint: float = 1.0
     w_foot: float = 30.0
     w_target: float = 30.0
+    swing_joint_weight: float = 0.1  #: joint tracking of a swinging leg, relative to w_joint: its foot task leads (1 = like every joint)
+    swing_lift: float = 0.03  #: a swinging foot that touches the floor gets its target raised until its lowest sole corner is this high, m (0 = off)
     w_foot_orientation: float = 0.0  #: planted feet turn towards the reference foot orientation (0 = off)
     mu: float = 0.7  #: friction coefficient the controller plans with (the floor's is higher)
     ll_stiffness: float = 1.0  #: low-level joint PD stiffness, in torque limits per radian
@@ -77,7 +79,8 @@ class WBCParams:
     step_gain: float = 0.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error
     max_step_offset: float = 0.25  #: bound on that shift, m
     lookahead_samples: int = 0  #: predictive sampling: candidate plans tried per replanning (0 = off, reactive only)
-    # (1.2 s: SMPL, G1 and H1 hold 0.89, 0.84 and 0.73 of the test clips; 0.8 s: 0.82, 0.77, 0.52)
+    # (1.2 s: SMPL, G1 and H1 hold 0.91, 0.77 and 0.77 of the test clips; before the swing legs were
+    # weighted down 0.89, 0.84 and 0.73, and at 0.8 s 0.82, 0.77, 0.52)
     lookahead_horizon: float = 1.2  #: ... each rolled out this many seconds in a copy of the simulation
     lookahead_every: float = 0.05  #: ... replanning period, s
     lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
@@ -93,8 +96,10 @@ class WBCParams:
             raise ValueError("physics_hz must be a positive multiple of control_hz")
         if self.max_error <= 0 or self.mu <= 0:
             raise ValueError("max_error and mu must be positive")
-        if self.swing_clearance < 0:
-            raise ValueError("swing_clearance must be >= 0")
+        if self.swing_clearance < 0 or self.swing_lift < 0:
+            raise ValueError("swing_clearance and swing_lift must be >= 0")
+        if not 0.0 < self.swing_joint_weight <= 1.0:
+            raise ValueError("swing_joint_weight must be in (0, 1]")
         if not 0.0 <= self.pb_motor_share < 1.0 or self.pb_solver_iterations < 1:
             raise ValueError("pb_motor_share must be in [0, 1) and pb_solver_iterations >= 1")
         from physmodpo_core.tracking import SMOOTH_EDGES
@@ -268,6 +273,8 @@ class _Episode:
         self.floor_mask = np.asarray(model.geom_bodyid) == 0
         self._geom_body = np.ascontiguousarray(model.geom_bodyid, dtype=np.int32)
         self.foot_body_set = set(self.ctrl.feet)
+        self._leg_dofs = {b: _chain_dofs(model, b) for b in self.ctrl.feet}
+        self._swing_w: dict[bytes, np.ndarray] = {}
         self.foot_index = {b: k for k, b in enumerate(self.ctrl.feet)}
         self._feet_arr = np.asarray(self.ctrl.feet, dtype=np.int64)
         self._sole_stack = np.stack(self.ctrl.sole)  # (F, P, 3): the same number of sole corners on every foot
@@ -491,7 +498,7 @@ class _Episode:
             tasks = []
             for k, b in swing:
                 pos, vel, acc = self.foot_ref[k].at(t)
-                tasks.append((b, pos + off, vel, acc, self.p.w_foot))
+                tasks.append((b, self._lifted(data, k, b, pos + off), vel, acc, self.p.w_foot))
             return tasks + self.target_tasks(t)
         n = len(swing)
         out = self._point_tasks.from_arrays(np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)),
@@ -499,9 +506,46 @@ class _Episode:
         for i, (k, b) in enumerate(swing):
             pva = self.foot_ref[k].rows_at(t)
             out.bodies[i] = b
-            out.pos[i] = pva[0] + off
+            out.pos[i] = self._lifted(data, k, b, pva[0] + off)
             out.vel[i], out.acc[i] = pva[1], pva[2]
         return out
+
+    def _lifted(self, data, k: int, b: int, pos: np.ndarray) -> np.ndarray:
+        """Swing target ``pos`` of foot ``k`` (body ``b``), raised where the simulated foot touches the floor
+        (a sole corner within ``touch_distance``) until that corner would be ``swing_lift`` above it: a foot
+        that catches on the floor while it swings is lifted off instead of dragged."""
+        lift = self.p.swing_lift
+        if lift <= 0:
+            return pos
+        z = data.xpos[b, 2]
+        low = z + float(np.min(self.ctrl.sole[k] @ data.xmat[b, 6:9]))
+        if low < self.p.touch_distance and pos[2] < z + lift - low:
+            pos = pos.copy()
+            pos[2] = z + lift - low
+        return pos
+
+    def swing_weights(self, tasks):
+        """Joint weights with the joints between the root and each swinging foot (the bodies of ``tasks``)
+        at ``swing_joint_weight`` times their own, or None when no foot swings (or the factor is 1).
+
+        A swinging leg follows its foot's Cartesian task, not its captured joint angles: those angles
+        often put the toe through the floor (a dragged toe), and followed stiffly they press it down
+        until friction holds the foot back and the step never lands (every walking clip fell within
+        about 1 s that way). The posture of the stance leg and the body is unchanged."""
+        f = self.p.swing_joint_weight
+        if f == 1.0 or not len(tasks):
+            return None
+        bodies = tasks.bodies
+        key = bodies.tobytes()
+        w = self._swing_w.get(key)
+        if w is None:
+            w = self.ctrl.w_diag.copy()
+            for b in bodies.tolist():
+                d = self._leg_dofs.get(b)
+                if d is not None:
+                    w[d] = self.ctrl.w_diag[d] * f
+            self._swing_w[key] = w
+        return w
 
     def bad_contact(self, data, frame: int) -> str:
         """Name of a non-foot body touching the floor where the reference body is not near it."""
@@ -764,6 +808,19 @@ class _Lookahead:
         return cands[best]
 
 
+def _chain_dofs(model, body: int) -> np.ndarray:
+    """Indices of the hinge degrees of freedom between the floating root and ``body`` (its leg)."""
+    dofs = []
+    while body > 0:
+        for j in range(model.body_jntadr[body], model.body_jntadr[body] + model.body_jntnum[body]):
+            if model.jnt_type[j] == 0:  # the free joint: the root
+                return np.array(sorted(dofs), dtype=np.int64)
+            n = 3 if model.jnt_type[j] == 1 else 1  # a ball joint has three
+            dofs.extend(range(int(model.jnt_dofadr[j]), int(model.jnt_dofadr[j]) + n))
+        body = int(model.body_parentid[body])
+    return np.array(sorted(dofs), dtype=np.int64)
+
+
 def _take(pool: dict, model):
     """One of the objects ``pool`` keeps for ``model`` (id(model) -> (model, list)), or None."""
     kept = pool.get(id(model))
@@ -922,13 +979,15 @@ class MujocoWBC:
                 com = (com[0] + np.array((shift[0], shift[1], 0.0)),) + tuple(com[1:])
         contacts = ep.contacts(data, t)
         foot_shift = np.array((shift[2], shift[3], 0.0)) if (shift[2] or shift[3]) else None
-        return ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, ep.cart_tasks(data, t, contacts, foot_shift),
-                             joint_weight=self._joint_weight(ep), com_ref=com,
-                             orient_tasks=ep.orient_tasks(t, contacts))
+        tasks = ep.cart_tasks(data, t, contacts, foot_shift)
+        return ep.ctrl.solve(data, q_ref, v_ref, a_ref, contacts, tasks, joint_weight=self._joint_weight(ep, tasks),
+                             com_ref=com, orient_tasks=ep.orient_tasks(t, contacts))
 
-    def _joint_weight(self, ep):
+    def _joint_weight(self, ep, tasks=()):
+        """The joint-space task weights of this step (None: the controller's own): in masked mode a loose
+        posture; else the swinging legs' joints weighted down (:meth:`_Episode.swing_weights`)."""
         if not self.params.masked:
-            return None
+            return ep.swing_weights(tasks)
         w = ep.ctrl.w_diag.copy()
         w[6:] *= self.params.posture_weight  # the posture is only a loose preference
         w[:3] *= 0.1  # the root goes where the controlled targets and balance take it

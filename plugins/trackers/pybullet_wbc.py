@@ -24,7 +24,7 @@ pose did it at once). The controller runs at least at :data:`MIN_CONTROL_HZ` her
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,7 +32,19 @@ from physmodpo_core import hookimpl
 
 from .mujoco_wbc import MujocoWBC, WBCParams, _masked, prepare_model
 
-__all__ = ["PyBulletWBC"]
+__all__ = ["PyBulletWBC", "PyBulletWBCParams"]
+
+
+@dataclass(frozen=True)
+class PyBulletWBCParams(WBCParams):
+    """:class:`WBCParams` with PyBullet's own default swing-foot gain.
+
+    At MuJoCo's 15 rad/s, PyBullet's contact impulses between the SMPL legs' overlapping capsules
+    tipped guide_feminine_001 over within 4 frames (and the test clips' success fell from 0.41 to
+    0.39); at 10 rad/s it stands. Everything else is shared, so a spec still swaps the simulator alone.
+    """
+
+    foot_freq: float = 10.0
 
 
 class _PyBulletPlant:
@@ -107,7 +119,7 @@ class PyBulletWBC(MujocoWBC):
     simulator = "pybullet"
 
     def __init__(self, params: WBCParams | None = None, name: str = "pybullet-wbc"):
-        super().__init__(params, name)
+        super().__init__(params or PyBulletWBCParams(), name)
         self._rollout_models: dict[int, tuple] = {}
         p = self.params
         if p.control_hz < MIN_CONTROL_HZ:
@@ -139,7 +151,7 @@ class PyBulletWBC(MujocoWBC):
 
 @hookimpl
 def physmodpo_register_trackers(register):
-    register("pybullet-wbc", factory=lambda p: PyBulletWBC(p, "pybullet-wbc"), params=WBCParams,
+    register("pybullet-wbc", factory=lambda p: PyBulletWBC(p, "pybullet-wbc"), params=PyBulletWBCParams,
              summary="the mujoco-wbc whole-body controller with PyBullet as the simulator")
-    register("pybullet-hover", factory=lambda p: PyBulletWBC(_masked(p), "pybullet-hover"), params=WBCParams,
+    register("pybullet-hover", factory=lambda p: PyBulletWBC(_masked(p), "pybullet-hover"), params=PyBulletWBCParams,
              summary="masked whole-body tracking in PyBullet: follows only the controlled targets, keeps balance")

@@ -1,0 +1,101 @@
+"""Swinging legs in the whole-body tracker: their feet's Cartesian tasks lead, not their captured angles.
+
+Captured swing feet often drag the toe through the floor. Followed with the same weight as every
+other joint, those angles pressed the simulated toe into the floor until friction held the foot
+back, and the step never landed: the reactive controller lost every walking clip within about a
+second. ``swing_joint_weight`` weights the swinging legs' joints down and ``swing_lift`` lifts a
+swinging foot that touches the floor.
+"""
+
+import numpy as np
+import pytest
+
+from physmodpo_core import get_registry
+from physmodpo_plugins.trackers.mujoco_wbc import WBCParams
+
+OLD = {"swing_joint_weight": 1.0, "swing_lift": 0.0, "foot_freq": 10.0}
+
+
+@pytest.fixture(scope="module")
+def smpl():
+    return get_registry().create("embodiment", "smpl", {})
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from physmodpo_core.data.dataset import load_default
+
+    m = next(m for m in load_default("test") if m.name == "dataset-2_walk-turn-right_normal_006")
+    return m.slice(0, 40)
+
+
+def _track(params, motion, emb):
+    return get_registry().create("tracker", "mujoco-wbc", params).track(motion, emb)
+
+
+def test_bad_swing_params_are_refused():
+    with pytest.raises(ValueError, match="swing_joint_weight"):
+        WBCParams(swing_joint_weight=0.0)
+    with pytest.raises(ValueError, match="swing_joint_weight"):
+        WBCParams(swing_joint_weight=1.5)
+    with pytest.raises(ValueError, match="swing_lift"):
+        WBCParams(swing_lift=-0.01)
+
+
+def test_a_walk_the_old_weighting_lost_is_held(smpl, walk):
+    old = _track(OLD, walk, smpl)
+    assert not old.success and old.failure_frame < 39
+    new = _track({}, walk, smpl)
+    assert new.success, new.failure_reason
+    assert float(np.mean(new.diagnostics["body_pos_error"])) < 0.06
+
+
+def test_only_the_swinging_legs_joints_are_weighted_down(smpl, walk):
+    from physmodpo_plugins.trackers.mujoco_wbc import MujocoWBC, _Episode
+
+    tr = MujocoWBC(WBCParams())
+    model, _, _ = tr._model(smpl)
+    ep = _Episode(smpl, model, walk, None, tr.params)
+    left = [b for b in ep.ctrl.feet if model.body(b).name.startswith("left")]
+    tasks = ep._point_tasks(left, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), np.ones(2))
+    w = ep.swing_weights(tasks)
+    base = ep.ctrl.w_diag
+    low = np.flatnonzero(w != base)
+    names = {model.joint(model.dof_jntid[d]).name.rsplit("_", 1)[0] for d in low}
+    assert names == {"left_hip", "left_knee", "left_ankle", "left_foot"}
+    np.testing.assert_allclose(w[low], tr.params.swing_joint_weight * base[low])
+    assert ep.swing_weights(ep._no_tasks) is None
+    assert _Episode(smpl, model, walk, None, WBCParams(swing_joint_weight=1.0)).swing_weights(tasks) is None
+
+
+def test_a_swinging_foot_on_the_floor_is_lifted(smpl, walk):
+    """A foot whose lowest sole corner touches the floor gets its target raised until that corner would
+    be ``swing_lift`` up; a foot in the air keeps its target."""
+    import mujoco
+
+    from physmodpo_plugins.trackers.mujoco_wbc import MujocoWBC, _Episode
+
+    tr = MujocoWBC(WBCParams())
+    model, _, _ = tr._model(smpl)
+    ep = _Episode(smpl, model, walk, None, tr.params)
+    data = mujoco.MjData(model)
+    k = 0
+    b = ep.ctrl.feet[k]
+
+    def lowest_corner():
+        mujoco.mj_kinematics(model, data)
+        return data.xpos[b, 2] + np.min(ep.ctrl.sole[k] @ data.xmat[b].reshape(3, 3)[2])
+
+    data.qpos[:] = ep.ref.qpos[0]
+    data.qpos[2] -= lowest_corner() - 0.002  # that foot's lowest corner 2 mm above the floor
+    low = lowest_corner()
+    assert low == pytest.approx(0.002)
+    target = data.xpos[b].copy()
+    target[2] -= 0.02
+    lifted = ep._lifted(data, k, b, target)
+    assert lifted[2] == pytest.approx(data.xpos[b, 2] + 0.03 - low)
+    np.testing.assert_array_equal(lifted[:2], target[:2])
+    data.qpos[2] += 0.2  # the whole body 20 cm up: the foot is in the air
+    mujoco.mj_kinematics(model, data)
+    target = data.xpos[b].copy()
+    assert ep._lifted(data, k, b, target) is target
