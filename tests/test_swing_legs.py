@@ -4,7 +4,8 @@ Captured swing feet often drag the toe through the floor. Followed with the same
 other joint, those angles pressed the simulated toe into the floor until friction held the foot
 back, and the step never landed: the reactive controller lost every walking clip within about a
 second. ``swing_joint_weight`` weights the swinging legs' joints down and ``swing_lift`` lifts a
-swinging foot that touches the floor.
+swinging foot that touches the floor; ``step_gain`` puts a swinging foot down where it catches a
+drifting centre of mass.
 """
 
 import numpy as np
@@ -99,3 +100,33 @@ def test_a_swinging_foot_on_the_floor_is_lifted(smpl, walk):
     mujoco.mj_kinematics(model, data)
     target = data.xpos[b].copy()
     assert ep._lifted(data, k, b, target) is target
+
+
+def test_capture_point_stepping_shifts_the_swing_feet_by_the_com_error(smpl, walk):
+    """``step_gain`` (1 by default) moves the swing feet's targets by the centre of mass's position error
+    plus its velocity error times the pendulum time constant, at most ``max_step_offset``; 0 is off."""
+    import mujoco
+
+    from physmodpo_plugins.trackers.mujoco_wbc import MujocoWBC, _Episode
+
+    tr = MujocoWBC(WBCParams())
+    model, _, _ = tr._model(smpl)
+    ep = _Episode(smpl, model, walk, None, tr.params)
+    data = mujoco.MjData(model)
+
+    def offset(shift_xy, params=tr.params):
+        e = ep if params is tr.params else _Episode(smpl, model, walk, None, params)
+        data.qpos[:] = e.ref.qpos[10]
+        data.qvel[:] = e.ref.qvel[10]
+        data.qpos[:2] += shift_xy
+        mujoco.mj_forward(model, data)
+        return e.step_offset(data, 10 / walk.fps)
+
+    base = offset(np.zeros(2))
+    moved = offset(np.array([0.03, -0.02]))
+    assert base[2] == moved[2] == 0.0
+    np.testing.assert_allclose(moved[:2] - base[:2], [0.03, -0.02], atol=1e-9)  # gain 1, same velocity
+    far = offset(np.array([1.0, 0.0]))
+    assert np.linalg.norm(far[:2]) == pytest.approx(tr.params.max_step_offset)
+    off = offset(np.array([0.03, -0.02]), WBCParams(step_gain=0.0))
+    np.testing.assert_array_equal(off, np.zeros(3))
