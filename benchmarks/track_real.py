@@ -148,33 +148,43 @@ def _variants(m):
             "lifted 10 cm": m.replace(root_pos=lifted), "3x faster": fast}
 
 
-def _pool_table(motions, tracker: str) -> None:
+def _pool_table(motions, tracker: str, repeats: int = 3) -> None:
     """Throughput of the project's executor with one worker and with two, on the same tasks.
 
     Each executor first runs a few short warm-up tasks (a worker process imports the project and
     builds its tracker once, then keeps it), so the table shows the steady-state throughput; the
-    cold column includes that start.
+    cold column includes that start. The two then track the tasks in turn, ``repeats`` times each,
+    and each keeps its median wall time: a shared machine's speed drifts within seconds, and one
+    short run of each gave anything from 1.65x to 2.11x.
     """
+    import statistics
+
     from physmodpo_core.executor import ProcessPoolExecutor, SerialExecutor, TrackTask, track_many
     from physmodpo_core.trackio import track_results_equal
 
     tasks = [TrackTask.from_motion(m, tracker=tracker) for m in motions]
     warm = [TrackTask.from_motion(m.slice(0, 10), tracker=tracker) for m in motions[:4]]
-    rows = []
-    for label, ex in (("1 worker (serial)", SerialExecutor()), ("2 workers (processes)", ProcessPoolExecutor(2))):
-        with ex:
+    labels = ("1 worker (serial)", "2 workers (processes)")
+    with SerialExecutor() as serial, ProcessPoolExecutor(2) as pool:
+        executors = (serial, pool)
+        starts, walls, results = [], [[], []], [None, None]
+        for ex in executors:
             t0 = time.perf_counter()
             track_many(warm, ex, progress=False)
-            start = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            results = track_many(tasks, ex, progress=False)
-            wall = time.perf_counter() - t0
-        rows.append((label, sum(r.motion.n_frames / r.motion.fps for r in results), wall, start, results))
-    same = all(track_results_equal(a, b) for a, b in zip(rows[0][4], rows[1][4]))
-    print(f"\n== executor: 1 worker against 2 ({tracker} on SMPL, {len(tasks)} clips) ==")
+            starts.append(time.perf_counter() - t0)
+        for _ in range(repeats):
+            for i, ex in enumerate(executors):
+                t0 = time.perf_counter()
+                results[i] = track_many(tasks, ex, progress=False)
+                walls[i].append(time.perf_counter() - t0)
+    rows = [(labels[i], sum(r.motion.n_frames / r.motion.fps for r in results[i]), statistics.median(walls[i]),
+             starts[i]) for i in range(2)]
+    same = all(track_results_equal(a, b) for a, b in zip(results[0], results[1]))
+    print(f"\n== executor: 1 worker against 2 ({tracker} on SMPL, {len(tasks)} clips, median of {repeats} "
+          f"alternating runs) ==")
     print(f"{'executor':<24} {'tracked s':>10} {'wall s':>8} {'tracked s / wall s':>19} {'start s':>8} "
           f"{'cold tracked s / wall s':>24}")
-    for label, tracked, wall, start, _ in rows:
+    for label, tracked, wall, start in rows:
         print(f"{label:<24} {tracked:>10.1f} {wall:>8.1f} {tracked / wall:>19.2f} {start:>8.1f} "
               f"{tracked / (wall + start):>24.2f}")
     print(f"2 workers / 1 worker throughput: {rows[0][2] / rows[1][2]:.2f}x warm, "
@@ -191,7 +201,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-deepmimic", action="store_true")
     ap.add_argument("--implausible", type=int, default=6, help="clips in the implausible-input table")
     ap.add_argument("--pool", type=int, default=16, help="clips in the 1-against-2-workers table (0 = skip)")
+    ap.add_argument("--pool-repeats", type=int, default=3, help="alternating runs of each executor in that table")
     args = ap.parse_args(argv)
+    if args.pool_repeats < 1:
+        raise SystemExit("--pool-repeats must be >= 1")
 
     import torch
 
@@ -271,7 +284,7 @@ def main(argv=None) -> int:
 
     if args.pool:
         _pool_table([m for m, label in clips if not any(a in label for a in ACROBATIC)][: args.pool],
-                    args.trackers.split(",")[0])
+                    args.trackers.split(",")[0], args.pool_repeats)
 
     if args.implausible:
         emb = reg.create("embodiment", "smpl", {})
