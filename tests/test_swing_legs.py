@@ -130,3 +130,23 @@ def test_capture_point_stepping_shifts_the_swing_feet_by_the_com_error(smpl, wal
     assert np.linalg.norm(far[:2]) == pytest.approx(tr.params.max_step_offset)
     off = offset(np.array([0.03, -0.02]), WBCParams(step_gain=0.0))
     np.testing.assert_array_equal(off, np.zeros(3))
+
+
+def test_a_run_s_landings_are_planted_but_not_a_walk_s_dragged_toes(smpl):
+    """``flight_landing_height``: a foot at the floor that still moves (a landing or a push-off smeared
+    over a frame or two at 30 fps) is planted only where the reference has no other foot planted. A
+    run gains planted frames; a walk, whose dragged swing toes sit at the floor while the other foot
+    stands, gains none."""
+    from physmodpo_core.data.dataset import load_default
+    from physmodpo_plugins.trackers.mujoco_wbc import MujocoWBC, _Episode
+
+    clips = {m.name: m for m in load_default("test")}
+    tr = MujocoWBC(WBCParams())
+    model, _, _ = tr._model(smpl)
+    off = WBCParams(flight_landing_height=0.0)
+    run = clips["dataset-2_run_active_005"]
+    walk = clips["dataset-1_walk_sad_002"]
+    on_run, off_run = (_Episode(smpl, model, run, None, p).ref_contact for p in (tr.params, off))
+    on_walk, off_walk = (_Episode(smpl, model, walk, None, p).ref_contact for p in (tr.params, off))
+    assert on_run.sum() > off_run.sum() and np.all(on_run >= off_run)
+    np.testing.assert_array_equal(on_walk, off_walk)

@@ -120,7 +120,7 @@ def test_landing_feet_support_the_body():
 
     emb = get_registry().create("embodiment", "smpl", {})
     run = next(m for m in load_default("test") if m.name == "dataset-2_run_active_005").slice(0, 40)
-    off, on = WBCParams(), WBCParams(landing_height=0.01)
+    off, on = WBCParams(flight_landing_height=0.0), WBCParams(flight_landing_height=0.0, landing_height=0.01)
     model, _, _ = prepare_model(emb, off)
     a = _Episode(emb, model, run, None, off).ref_contact
     b = _Episode(emb, model, run, None, on).ref_contact

@@ -59,7 +59,8 @@ class WBCParams:
     contact_height: float = 0.035  #: reference foot planted below this sole height, m
     contact_speed: float = 0.6  #: ... and slower than this, m/s
     landing_height: float = 0.0  #: ... or below this sole height (0 = off), m
-    landing_speed: float = 2.5  #: ... and slower than this, m/s (a foot landing or pushing off)
+    landing_speed: float = 4.0  #: ... and slower than this, m/s (a foot landing or pushing off; was 2.5 before flight_landing_height)
+    flight_landing_height: float = 0.02  #: ... or, on frames where no foot is planted otherwise, below this sole height and slower than landing_speed (0 = off), m
     release_height: float = 0.012  #: ... and, on the cleaned floor, its sole lower than this, m (0 = off)
     contacts_from_reference: bool = True  #: push only on feet the reference has planted (else on any touching foot)
     sole_contacts: bool = True  #: push on the sole corners the reference has down (else on MuJoCo's contact points)
@@ -79,8 +80,9 @@ class WBCParams:
     step_gain: float = 1.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error (reactively 1 holds 3 to 4 more of SMPL's and the G1's test clips than 0)
     max_step_offset: float = 0.25  #: bound on that shift, m
     lookahead_samples: int = 0  #: predictive sampling: candidate plans tried per replanning (0 = off, reactive only)
-    # (1.2 s: SMPL, G1 and H1 hold 0.91, 0.77 and 0.77 of the test clips; before the swing legs were
-    # weighted down 0.89, 0.84 and 0.73, and at 0.8 s 0.82, 0.77, 0.52)
+    # (1.2 s: SMPL, G1 and H1 hold 0.95, 0.91 and 0.80 of the test clips; before the swing legs were
+    # weighted down, stepping was on and flight landings were planted 0.89, 0.84 and 0.73, and at 0.8 s
+    # 0.82, 0.77, 0.52)
     lookahead_horizon: float = 1.2  #: ... each rolled out this many seconds in a copy of the simulation
     lookahead_every: float = 0.05  #: ... replanning period, s
     lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
@@ -245,6 +247,12 @@ class _Episode:
             # smeared over a frame or two at 30 fps) supports the body too
             self.ref_contact |= foot_contacts_from_reference(heights, speeds, params.landing_height,
                                                              params.landing_speed)
+        if params.flight_landing_height > 0:
+            # the same for a run's landings and push-offs only: where the reference would otherwise
+            # be in flight (in a walk a foot at the floor and still moving is a dragged swing foot)
+            flight = ~self.ref_contact.any(axis=1, keepdims=True)
+            self.ref_contact |= flight & foot_contacts_from_reference(heights, speeds, params.flight_landing_height,
+                                                                      params.landing_speed)
         # the cleaned target: planted feet put exactly on the floor frame by frame
         self._target_sole: dict[int, np.ndarray] = {}  # foot -> (T, P) sole-corner heights of the target
         self.target = reference.translated(np.c_[
