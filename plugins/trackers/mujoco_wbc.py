@@ -817,7 +817,7 @@ class _Lookahead:
 
 
 def _chain_dofs(model, body: int) -> np.ndarray:
-    """Indices of the hinge degrees of freedom between the floating root and ``body`` (its leg)."""
+    """Indices of the joint degrees of freedom between the floating root and ``body`` (its leg)."""
     dofs = []
     while body > 0:
         for j in range(model.body_jntadr[body], model.body_jntadr[body] + model.body_jntnum[body]):
