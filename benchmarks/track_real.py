@@ -3,6 +3,7 @@ whether it catches implausible input.
 
     python benchmarks/track_real.py                          # SMPL, embedded test split + DeepMimic clips
     python benchmarks/track_real.py --embodiments smpl,unitree-g1,unitree-h1 --trackers mujoco-wbc,pybullet-wbc
+    python benchmarks/track_real.py --set lookahead_samples=8 --pool 0 --implausible 0   # with lookahead (slow)
 
 Prints four tables:
 
@@ -148,7 +149,7 @@ def _variants(m):
             "lifted 10 cm": m.replace(root_pos=lifted), "3x faster": fast}
 
 
-def _pool_table(motions, tracker: str, repeats: int = 3) -> None:
+def _pool_table(motions, tracker: str, repeats: int = 3, params: dict | None = None) -> None:
     """Throughput of the project's executor with one worker and with two, on the same tasks.
 
     Each executor first runs a few short warm-up tasks (a worker process imports the project and
@@ -162,8 +163,8 @@ def _pool_table(motions, tracker: str, repeats: int = 3) -> None:
     from physmodpo_core.executor import ProcessPoolExecutor, SerialExecutor, TrackTask, track_many
     from physmodpo_core.trackio import track_results_equal
 
-    tasks = [TrackTask.from_motion(m, tracker=tracker) for m in motions]
-    warm = [TrackTask.from_motion(m.slice(0, 10), tracker=tracker) for m in motions[:4]]
+    tasks = [TrackTask.from_motion(m, tracker=tracker, tracker_params=params) for m in motions]
+    warm = [TrackTask.from_motion(m.slice(0, 10), tracker=tracker, tracker_params=params) for m in motions[:4]]
     labels = ("1 worker (serial)", "2 workers (processes)")
     with SerialExecutor() as serial, ProcessPoolExecutor(2) as pool:
         executors = (serial, pool)
@@ -202,9 +203,14 @@ def main(argv=None) -> int:
     ap.add_argument("--implausible", type=int, default=6, help="clips in the implausible-input table")
     ap.add_argument("--pool", type=int, default=16, help="clips in the 1-against-2-workers table (0 = skip)")
     ap.add_argument("--pool-repeats", type=int, default=3, help="alternating runs of each executor in that table")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="tracker param override for every table (repeatable), e.g. lookahead_samples=8")
     args = ap.parse_args(argv)
     if args.pool_repeats < 1:
         raise SystemExit("--pool-repeats must be >= 1")
+    from quick_eval import parse_sets
+
+    params = parse_sets(args.set)
 
     import torch
 
@@ -212,14 +218,21 @@ def main(argv=None) -> int:
     from physmodpo_core import get_registry
 
     reg = get_registry()
+    for tname in args.trackers.split(","):
+        try:  # a bad name or param fails here, before any clip is tracked
+            reg.create("tracker", tname, params)
+        except Exception as e:
+            raise SystemExit(f"--trackers/--set: {e}")
     clips = _clips(args.split, args.limit, not args.no_deepmimic)
+    if params:
+        print("tracker params: " + ", ".join(f"{k}={v}" for k, v in sorted(params.items())))
     print(f"{len(clips)} clips ({args.split} split{' + DeepMimic' if not args.no_deepmimic else ''})\n")
     speed_rows = []
     first_call: dict[str, float] = {}
     retargeted: dict = {}
     retarget_time: dict = collections.defaultdict(lambda: [0.0, 0])  # embodiment -> [seconds, frames]
     for tname, name in [(t, e) for t in args.trackers.split(",") for e in args.embodiments.split(",")]:
-        tracker = reg.create("tracker", tname, {})
+        tracker = reg.create("tracker", tname, params)
         emb = reg.create("embodiment", name, {})
         feet = _feet(emb)
         groups: dict[str, list] = collections.defaultdict(list)
@@ -284,11 +297,11 @@ def main(argv=None) -> int:
 
     if args.pool:
         _pool_table([m for m, label in clips if not any(a in label for a in ACROBATIC)][: args.pool],
-                    args.trackers.split(",")[0], args.pool_repeats)
+                    args.trackers.split(",")[0], args.pool_repeats, params)
 
     if args.implausible:
         emb = reg.create("embodiment", "smpl", {})
-        tracker = reg.create("tracker", args.trackers.split(",")[0], {})
+        tracker = reg.create("tracker", args.trackers.split(",")[0], params)
         chosen = [m for m, label in clips if not label.startswith("deepmimic")][: args.implausible]
         print(f"\n== implausible input ({args.trackers.split(',')[0]} on SMPL) ==")
         print(f"{'variant':<22} {'clips':>5} {'success':>8} {'mean cm':>9} {'tracked share':>14}")

@@ -22,8 +22,10 @@ def _run(script: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def test_track_real_prints_quality_and_speed_tables():
-    r = _run("track_real.py", "--limit", "1", "--no-deepmimic", "--implausible", "0", "--pool", "0")
+    r = _run("track_real.py", "--limit", "1", "--no-deepmimic", "--implausible", "0", "--pool", "0",
+             "--set", "control_hz=60")  # (the default: the same tracker, named through --set)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert "tracker params: control_hz=60" in r.stdout
     assert "== mujoco-wbc on smpl ==" in r.stdout and "ALL non-acrobatic" in r.stdout
     row = next(line for line in r.stdout.splitlines() if line.startswith("mujoco-wbc/smpl"))
     numbers = [float(x) for x in row.split()[1:]]
@@ -31,6 +33,13 @@ def test_track_real_prints_quality_and_speed_tables():
     assert tracked > 0 and realtime > 0 and physics > 0 and replay > 0 and standing > 0
     assert per_physics > 1 and per_replay > 0 and per_standing > 0  # the tracker costs its physics and more
     assert "first track in the process" in r.stdout
+
+
+def test_track_real_refuses_a_bad_tracker_param_before_tracking():
+    for bad in ("nope=1", "lookahead_samples=-1", "lookahead"):
+        r = _run("track_real.py", "--limit", "1", "--no-deepmimic", "--set", bad)
+        assert r.returncode != 0
+        assert "==" not in r.stdout and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
 
 
 def test_quick_eval_prints_the_table_and_refuses_bad_embodiment_params():
