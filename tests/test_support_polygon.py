@@ -104,3 +104,24 @@ def test_a_walking_target_ahead_of_the_foot_but_with_its_zero_moment_point_on_it
     static = rik._supported_com(h1, model, data, np.tile(com[T // 2], (T, 1)), np.ones((T, 2), bool), targ, orient,
                                 side)
     assert np.all(com[T // 2, 0] - static[:, 0] > 0.03)  # the same place held still is pulled back
+
+
+def test_no_support_shift_near_a_flight_phase(h1):
+    """A run's few-frame stances are left alone: within FLIGHT_GUARD_S of a frame with no foot down the
+    target does not move (a shift that changes from stride to stride accelerates it in flight), while
+    the same unholdable target far from any flight is moved back as before."""
+    from physmodpo_plugins.embodiments import retarget_ik as rik
+
+    T = 90
+    model = h1.ik_model
+    data = mujoco.MjData(model)
+    targ, orient, side = _feet_targets(h1, T)
+    com = np.tile([0.15, 0.0, 0.9], (T, 1))  # ahead of what the ankles hold (see the test above)
+    on = np.ones((T, 2), bool)
+    on[5:9] = False  # a flight phase early in the clip
+    out = rik._supported_com(h1, model, data, com, on, targ, orient, side)
+    near = 9 + int(round(rik.FLIGHT_GUARD_S * 30))  # frames 0 to near - 1 are within the guard
+    assert near >= 15
+    assert np.allclose(out[: near - 6], com[: near - 6], atol=1e-3)  # (less the smoothing's tail)
+    held = rik._supported_com(h1, model, data, com, np.ones((T, 2), bool), targ, orient, side)
+    assert np.allclose(out[60:], held[60:], atol=1e-6) and np.all(com[60:, 0] - out[60:, 0] > 0.03)

@@ -33,7 +33,7 @@ Method (:func:`retarget_to_robot`)
    at their targets, each cut to where its ankle pitch torque carries its share of
    the weight. The H1's 40 N m ankles hold its 51 kg only 8 cm ahead of the ankle
    on one foot (its toes reach 14 cm), so a human's forward lean on a robot's short
-   feet is taken back over them.
+   feet is taken back over them. Near a flight phase (a run) the target is not moved.
 4. **Ground.** On frames where a foot is in stance the root is shifted
    vertically so the lowest sole point is at z = 0; in between the shift is
    interpolated and never lets a sole below the floor.
@@ -58,7 +58,7 @@ from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
            "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "COM_MARGIN",
-           "ANKLE_TORQUE_SHARE", "COM_SMOOTH_S", "human_com"]
+           "ANKLE_TORQUE_SHARE", "COM_SMOOTH_S", "FLIGHT_GUARD_S", "human_com"]
 
 ITERS = 10
 FIRST_ITERS = 60
@@ -73,6 +73,10 @@ COM_MARGIN = 0.02
 ANKLE_TORQUE_SHARE = 0.7
 #: ... moves of the target smoothed over this, s (std)
 COM_SMOOTH_S = 0.1
+#: ... and none within this of a flight phase (no foot on the floor), s: a run's point-mass
+#: zero-moment point swings far outside a robot's short feet every stride, and following it moved the
+#: H1's running target back and forth by up to 17 cm, accelerating it in flight (not ballistic)
+FLIGHT_GUARD_S = 0.3
 CONTACT_HEIGHT = 0.05  # m, human sole above the floor
 CONTACT_SPEED = 0.6  # m/s, human foot speed
 
@@ -417,6 +421,9 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
     carries ahead of the stance foot -- and where it does not, the centre of mass moves by the
     amount that takes it there. The moves are smoothed over :data:`COM_SMOOTH_S`, so the target
     does not jump when a foot lands and the shift hardly changes the point's own acceleration.
+    Within :data:`FLIGHT_GUARD_S` of a frame with no foot down (a run, a jump) nothing moves: there
+    the point-mass model's zero-moment point says little about a stance of a few frames, and a
+    shift that changes from stride to stride would accelerate the centre of mass in flight.
     """
     import mujoco
 
@@ -442,7 +449,15 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
             usable[s, n] = np.c_[poly, np.zeros(len(poly))]
     zmp = _zero_moment_point(com, CANONICAL_FPS)
     delta = np.zeros_like(com)
+    flight = ~np.asarray(on_floor, bool).any(axis=1)
+    guard = int(round(FLIGHT_GUARD_S * CANONICAL_FPS))
+    if flight.any() and guard > 0:
+        near = np.convolve(flight.astype(float), np.ones(2 * guard + 1), mode="same") > 0
+    else:
+        near = flight
     for t in range(len(com)):
+        if near[t]:
+            continue
         down = [s for k, s in enumerate(("left", "right")) if on_floor[t, k]]
         pts = []
         for s in down:
