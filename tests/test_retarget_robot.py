@@ -185,3 +185,34 @@ def test_human_com_is_over_the_smpl_feet(clips):
     assert com.shape == (clips[1].n_frames, 3)
     assert np.all(com[:, :2] > feet.min(1) - 0.05) and np.all(com[:, :2] < feet.max(1) + 0.05)
     assert 0.7 < float(np.median(com[:, 2])) < 1.1  # an adult's CoM height
+
+
+def _ankle_gap(robot, qpos) -> np.ndarray:
+    m = robot.ik_model
+    d = mujoco.MjData(m)
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.keypoints[f"{s}_ankle"]) for s in ("left", "right")]
+    out = []
+    for q in qpos:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        out.append(float(np.linalg.norm(d.xpos[ids[0]] - d.xpos[ids[1]])))
+    return np.array(out)
+
+
+def test_the_feet_keep_the_robots_own_hip_width(robot, clips, retargeted):
+    """The legs' targets move apart by the difference between the robot's hip width and the scaled
+    human's (H1: 41 cm against about 13), so the robot does not stand knock-kneed on the human's
+    narrow placement; hip_width=0 gives that placement back, and a negative share is refused."""
+    bow = clips[2]
+    pts = retarget_ik._robot_points(robot, robot.ik_model, mujoco.MjData(robot.ik_model))
+    robot_hips = float(pts["left_hip"][3][1] - pts["right_hip"][3][1])
+    scale = retargeted[2].meta["retarget_scale"]
+    human = bow.skeleton.rest_positions()
+    human_hips = scale * float(human[bow.skeleton.index("left_hip"), 1] - human[bow.skeleton.index("right_hip"), 1])
+    wide = _ankle_gap(robot, retargeted[2].extras["qpos"])
+    narrow = _ankle_gap(robot, retarget_ik.retarget_to_robot(robot, bow, hip_width=0.0).extras["qpos"])
+    assert robot_hips - human_hips > 0.08
+    share = (wide - narrow) / (robot_hips - human_hips)  # (the IK reaches most of it: H1 0.88, G1 about 1)
+    assert np.all(share > 0.75) and np.all(share < 1.1), (robot.name, share)
+    with pytest.raises(ValueError, match="hip_width"):
+        retarget_ik.retarget_to_robot(robot, bow.slice(0, 3), hip_width=-0.5)

@@ -9,6 +9,10 @@ Method (:func:`retarget_to_robot`)
    target plus the SMPL segment (pelvis->spine, pelvis->shoulder,
    shoulder->elbow, elbow->wrist) times the robot/SMPL length ratio of that
    segment, so the short robot arms reach the direction of the human arms.
+   Each leg's targets (hip, knee, ankle, toe) then move sideways along the human
+   pelvis's lateral axis by half the difference between the robot's hip width and
+   the scaled human's (:data:`HIP_WIDTH`), so the robot's feet keep its own hips'
+   distance instead of the human's.
    Ankle and toe targets are raised/lowered by the difference between the
    robot's and the scaled human's ankle (toe) height above the sole.
 2. **Contacts.** A human foot is in stance where its sole (the data
@@ -58,7 +62,7 @@ from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
            "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "COM_MARGIN",
-           "ANKLE_TORQUE_SHARE", "COM_SMOOTH_S", "FLIGHT_GUARD_S", "human_com"]
+           "ANKLE_TORQUE_SHARE", "COM_SMOOTH_S", "FLIGHT_GUARD_S", "HIP_WIDTH", "human_com"]
 
 ITERS = 10
 FIRST_ITERS = 60
@@ -73,6 +77,13 @@ COM_MARGIN = 0.02
 ANKLE_TORQUE_SHARE = 0.7
 #: ... moves of the target smoothed over this, s (std)
 COM_SMOOTH_S = 0.1
+#: share of the difference between the robot's hip width and the scaled human's by which each leg's
+#: targets (hip, knee, ankle, toe) move sideways, along the human pelvis's lateral axis (0 = the
+#: human's foot placement). The H1's hips are 41 cm apart and the G1's 23, the scaled human's 13 to
+#: 15: at the human's placement a robot stands and walks knock-kneed on feet a few cm apart (the
+#: H1's feet 5 cm apart on byebye_happy, tipping it over sideways). With lookahead, 1 against 0:
+#: H1 0.80 -> 0.84 (seed 1: 0.82), G1 0.91 / 0.84 -> 0.91 / 0.91 at seeds 0 / 1
+HIP_WIDTH = 1.0
 #: ... and none within this of a flight phase (no foot on the floor), s: a run's point-mass
 #: zero-moment point swings far outside a robot's short feet every stride, and following it moved the
 #: H1's running target back and forth by up to 17 cm, accelerating it in flight (not ballistic)
@@ -192,7 +203,7 @@ def human_com(motion) -> np.ndarray:
 
 def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = FIRST_ITERS,
                       solver: str = "daqp", posture_cost: float = 0.02, com_cost: float = COM_COST,
-                      com_support: bool = True):
+                      com_support: bool = True, hip_width: float = HIP_WIDTH):
     """Retarget an SMPL :class:`~physmodpo_core.types.Motion` to ``robot`` (a :class:`._robot.RobotEmbodiment`).
 
     Returns the robot motion at 30 fps with ``extras["qpos"]`` (T, nq) and
@@ -210,6 +221,8 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
     from physmodpo_core.types import CANONICAL_FPS
 
     t0 = time.perf_counter()
+    if not hip_width >= 0:
+        raise ValueError(f"hip_width must be >= 0, got {hip_width}")
     if tuple(motion.skeleton.joint_names) != SMPL_JOINTS:
         raise ValueError(f"motion {motion.name!r} is on skeleton {motion.skeleton.name!r}; "
                          f"{robot.name} retargets SMPL motions only")
@@ -244,6 +257,16 @@ def retarget_to_robot(robot, motion, *, iters: int = ITERS, first_iters: int = F
                 par = _UPPER_PARENT.get(par, "pelvis")
             ratio = rlen(n, par) / max(hlen(n, par), 1e-6)
             targ[n] = targ[par] + ratio * (P[:, J[n]] - P[:, J[par]])
+    if hip_width and "left_hip" in pts and "right_hip" in pts:
+        widen = 0.5 * hip_width * (float(pts["left_hip"][3][1] - pts["right_hip"][3][1])
+                                   - scale * float(smpl_rest[J["left_hip"], 1] - smpl_rest[J["right_hip"], 1]))
+        lateral = R[:, J["pelvis"], :, 1].copy()  # the pelvis's left axis (rest frames world-aligned)
+        lateral[:, 2] = 0.0
+        lateral /= np.maximum(np.linalg.norm(lateral, axis=1, keepdims=True), 1e-9)
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            for j in ("hip", "knee", "ankle", "foot"):
+                if f"{side}_{j}" in targ:
+                    targ[f"{side}_{j}"] = targ[f"{side}_{j}"] + sign * widen * lateral
     # feet: sole heights
     sole_z = {f: float(np.min(robot.sole_points[f][:, 2])) for f in robot.feet}
     side_foot = {}
