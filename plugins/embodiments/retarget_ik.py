@@ -77,6 +77,10 @@ COM_MARGIN = 0.02
 ANKLE_TORQUE_SHARE = 0.7
 #: ... moves of the target smoothed over this, s (std)
 COM_SMOOTH_S = 0.1
+#: ... and none within this of a flight phase (no foot on the floor), s: a run's point-mass
+#: zero-moment point swings far outside a robot's short feet every stride, and following it moved the
+#: H1's running target back and forth by up to 17 cm, accelerating it in flight (not ballistic)
+FLIGHT_GUARD_S = 0.3
 #: share of the difference between the robot's hip width and the scaled human's by which each leg's
 #: targets (hip, knee, ankle, toe) move sideways, along the human pelvis's lateral axis (0 = the
 #: human's foot placement). The H1's hips are 41 cm apart and the G1's 23, the scaled human's 13 to
@@ -84,10 +88,6 @@ COM_SMOOTH_S = 0.1
 #: H1's feet 5 cm apart on byebye_happy, tipping it over sideways). With lookahead, 1 against 0:
 #: H1 0.80 -> 0.84 (seed 1: 0.82), G1 0.91 / 0.84 -> 0.91 / 0.91 at seeds 0 / 1
 HIP_WIDTH = 1.0
-#: ... and none within this of a flight phase (no foot on the floor), s: a run's point-mass
-#: zero-moment point swings far outside a robot's short feet every stride, and following it moved the
-#: H1's running target back and forth by up to 17 cm, accelerating it in flight (not ballistic)
-FLIGHT_GUARD_S = 0.3
 CONTACT_HEIGHT = 0.05  # m, human sole above the floor
 CONTACT_SPEED = 0.6  # m/s, human foot speed
 
