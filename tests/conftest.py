@@ -38,6 +38,29 @@ def example_reward_module():
         sys.path.remove(str(EXAMPLE_REWARD))
 
 
+@pytest.fixture(scope="session")
+def smpl():
+    """The default SMPL embodiment (built once per test session)."""
+    from physmodpo_core import get_registry
+
+    return get_registry().create("embodiment", "smpl", {})
+
+
+@pytest.fixture(scope="session")
+def embedded_clip():
+    """``embedded_clip(name, n_frames)``: the first frames of a named clip of the embedded test split."""
+    from physmodpo_core.data.dataset import load_default
+
+    clips = {}
+
+    def get(name: str, n_frames: int):
+        if not clips:
+            clips.update((m.name, m) for m in load_default("test"))
+        return clips[name].slice(0, n_frames)
+
+    return get
+
+
 @pytest.fixture
 def cli_env():
     """Environment for running the installed `physmodpo` command in a subprocess."""

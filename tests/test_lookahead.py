@@ -15,16 +15,8 @@ from physmodpo_plugins.trackers.mujoco_wbc import WBCParams
 
 
 @pytest.fixture(scope="module")
-def smpl():
-    return get_registry().create("embodiment", "smpl", {})
-
-
-@pytest.fixture(scope="module")
-def walk():
-    from physmodpo_core.data.dataset import load_default
-
-    m = next(m for m in load_default("test") if m.name == "dataset-2_walk-turn-left_exhausted_030")
-    return m.slice(0, 60)
+def walk(embedded_clip):
+    return embedded_clip("dataset-2_walk-turn-left_exhausted_030", 60)
 
 
 def _track(params: dict, motion, emb):

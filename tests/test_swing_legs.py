@@ -18,16 +18,8 @@ OLD = {"swing_joint_weight": 1.0, "swing_lift": 0.0, "foot_freq": 10.0}
 
 
 @pytest.fixture(scope="module")
-def smpl():
-    return get_registry().create("embodiment", "smpl", {})
-
-
-@pytest.fixture(scope="module")
-def walk():
-    from physmodpo_core.data.dataset import load_default
-
-    m = next(m for m in load_default("test") if m.name == "dataset-2_walk-turn-right_normal_006")
-    return m.slice(0, 40)
+def walk(embedded_clip):
+    return embedded_clip("dataset-2_walk-turn-right_normal_006", 40)
 
 
 def _track(params, motion, emb):
