@@ -255,7 +255,12 @@ def test_collapse_and_rest_mujoco(emb, mj):
     assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
     assert data.qpos[2] < 0.4
     assert _body_speeds_mujoco(mj, data).max() < 0.5
-    assert min([c.dist for c in data.contact[:data.ncon]] + [0.0]) > -0.02
+    # hard contacts stay within 2 cm; the soft ones between the legs within their depth
+    soft = {(int(a), int(b)) for a, b in zip(mj.pair_geom1, mj.pair_geom2)}
+    hard = [c.dist for c in data.contact[:data.ncon] if (int(c.geom1), int(c.geom2)) not in soft]
+    legs = [c.dist for c in data.contact[:data.ncon] if (int(c.geom1), int(c.geom2)) in soft]
+    assert min(hard + [0.0]) > -0.02
+    assert min(legs + [0.0]) > -emb.params.leg_contact_depth
     assert data.xpos[1:, 2].min() > -0.02
 
 
@@ -272,6 +277,43 @@ def test_collapse_and_rest_pybullet(emb, pb):
     assert emb.pybullet_body_positions(pb, body)[:, 2].min() > -0.02
     contacts = p.getContactPoints(bodyA=body, physicsClientId=pb)
     assert min([c[8] for c in contacts] + [0.0]) > -0.02
+
+
+def _pressed_legs(depth: float, torque: float) -> float:
+    """Deepest left-right leg penetration (m) over 1 s of both hips adducting at ``torque``, no gravity."""
+    model = mujoco.MjModel.from_xml_string(SMPLEmbodiment(SMPLParams(leg_contact_depth=depth)).mjcf())
+    model.opt.gravity[:] = 0.0
+    data = mujoco.MjData(model)
+    data.qpos[:] = SMPLEmbodiment().rest_qpos()
+    left, right = model.actuator("left_hip_x").id, model.actuator("right_hip_x").id
+    deepest = 0.0
+    for _ in range(int(1.0 / model.opt.timestep)):
+        data.ctrl[:] = 0.0
+        data.ctrl[left], data.ctrl[right] = -torque, torque  # left hip x < 0 adducts; the right mirrors it
+        mujoco.mj_step(model, data)
+        for c in data.contact[:data.ncon]:
+            a, b = (model.body(model.geom_bodyid[g]).name for g in (c.geom1, c.geom2))
+            if {a.split("_")[0], b.split("_")[0]} == {"left", "right"}:
+                deepest = max(deepest, -c.dist)
+    return deepest
+
+
+def test_leg_contacts_yield_but_hold(emb, mj):
+    legs = [f"{s}_{j}" for s in ("left", "right") for j in ("hip", "knee", "ankle", "foot")]
+    pairs = {frozenset((mj.body(mj.geom_bodyid[a]).name, mj.body(mj.geom_bodyid[b]).name))
+             for a, b in zip(mj.pair_geom1, mj.pair_geom2)}
+    assert pairs == {frozenset((a, b)) for a in legs[:4] for b in legs[4:]}
+    np.testing.assert_allclose(mj.pair_solimp[0], [0.0, 0.95, 0.1, 0.8, 4.0])
+    hard = mujoco.MjModel.from_xml_string(SMPLEmbodiment(SMPLParams(leg_contact_depth=0.0)).mjcf())
+    assert hard.npair == 0
+    # a light push sinks the legs into each other by centimetres where a hard contact gives millimetres
+    assert _pressed_legs(0.0, 20.0) < 0.005
+    assert 0.03 < _pressed_legs(0.1, 20.0) < 0.1
+    # both hips at their full torque (300 N m) still do not push the legs through each other
+    # (two thigh capsules are 14.4 cm thick together)
+    assert _pressed_legs(0.1, 300.0) < 0.12
+    with pytest.raises(ValueError, match="leg_contact_depth"):
+        SMPLParams(leg_contact_depth=-0.01)
 
 
 # ----------------------------------------------------------------------------- limits

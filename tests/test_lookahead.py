@@ -1,10 +1,11 @@
 """Predictive sampling in the whole-body tracker (``lookahead_samples``): balance with lookahead.
 
-The reactive controller loses a real walking clip (dataset-2 walk-turn-left, exhausted) within 1.5
-seconds: the body drifts from the reference and falls. Rolling candidate target shifts forward in a
-copy of the simulation lets it step and lean back. (The clip was walk-turn-right, normal, until
-the swinging legs followed their feet rather than their captured angles: the reactive controller
-now holds that one; see ``tests/test_swing_legs.py``.)
+The reactive controller loses a real walking clip (dataset-1 walk-right, happy) within 2 seconds:
+the body drifts from the reference and falls. Rolling candidate target shifts forward in a copy of
+the simulation lets it step and lean back. (The clip was walk-turn-right, normal, until the
+swinging legs followed their feet rather than their captured angles, then walk-turn-left,
+exhausted, until the SMPL legs' contacts with each other became soft: the reactive controller now
+holds both; see ``tests/test_swing_legs.py``.)
 """
 
 import numpy as np
@@ -16,7 +17,7 @@ from physmodpo_plugins.trackers.mujoco_wbc import WBCParams
 
 @pytest.fixture(scope="module")
 def walk(embedded_clip):
-    return embedded_clip("dataset-2_walk-turn-left_exhausted_030", 60)
+    return embedded_clip("dataset-1_walk-right_happy_001", 60)
 
 
 def _track(params: dict, motion, emb):

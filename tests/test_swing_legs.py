@@ -19,7 +19,7 @@ OLD = {"swing_joint_weight": 1.0, "swing_lift": 0.0, "foot_freq": 10.0}
 
 @pytest.fixture(scope="module")
 def walk(embedded_clip):
-    return embedded_clip("dataset-2_walk-turn-right_normal_006", 40)
+    return embedded_clip("dataset-1_walk_sad_002", 40)  # (walk-turn-right, normal, until the legs' contacts became soft)
 
 
 def _track(params, motion, emb):

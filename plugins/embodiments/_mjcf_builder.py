@@ -11,13 +11,16 @@ Layout of the generated model:
 * explicit ``<inertial>`` per body (principal frame), so the inertia does not
   depend on MuJoCo's geom-based computation;
 * one ``<motor>`` per hinge, gear 1, ``ctrlrange = +-torque`` (ctrl is Nm);
-* ``<contact><exclude>`` for the listed body pairs.
+* ``<contact><exclude>`` for the listed body pairs;
+* for each soft body pair, an ``<exclude>`` of the default contact plus one ``<pair>`` per
+  pair of their geoms (named ``<link>_geom<k>``) with the model's ``soft_solimp``.
 
 The output is a pure function of the model: the same model gives the same bytes.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -49,6 +52,7 @@ def build_mjcf(model: BodyModel) -> str:
     """Return the MJCF XML of ``model`` standing on a floor plane."""
     inertials = model.inertials()
     rgba = fmt(model.rgba)
+    soft = {n for pair in model.soft_pairs for n in pair}
     lines: list[str] = [
         f'<mujoco model={quoteattr(model.name)}>',
         '  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>',
@@ -81,7 +85,9 @@ def build_mjcf(model: BodyModel) -> str:
             quat = -quat
         lines.append(f'{pad}  <inertial pos="{fmt(com)}" quat="{fmt(quat)}" mass="{fmt(mass)}" '
                      f'diaginertia="{fmt(moments)}"/>')
-        for g in link.geoms:
+        for k, g in enumerate(link.geoms):
+            if not g.name and link.name in soft:
+                g = replace(g, name=f"{link.name}_geom{k}")
             lines.append(f"{pad}  " + _geom_xml(g, rgba, model.friction))
         for c in model.children(i):
             emit(c, depth + 1)
@@ -89,10 +95,18 @@ def build_mjcf(model: BodyModel) -> str:
 
     emit(0, 2)
     lines.append("  </worldbody>")
-    if model.exclude:
+    if model.exclude or model.soft_pairs:
         lines.append("  <contact>")
-        for a, b in model.exclude:
+        for a, b in tuple(model.exclude) + tuple(model.soft_pairs):
             lines.append(f"    <exclude body1={quoteattr(a)} body2={quoteattr(b)}/>")
+        links = {l.name: l for l in model.links}
+        soft_attrs = (f'solimp="{fmt(model.soft_solimp)}" '
+                      f'friction="{fmt(model.friction)} {fmt(model.friction)} 0.005 0.0001 0.0001"')
+        for a, b in model.soft_pairs:
+            for i, ga in enumerate(links[a].geoms):
+                for j, gb in enumerate(links[b].geoms):
+                    na, nb = ga.name or f"{a}_geom{i}", gb.name or f"{b}_geom{j}"
+                    lines.append(f"    <pair geom1={quoteattr(na)} geom2={quoteattr(nb)} condim=\"3\" {soft_attrs}/>")
         lines.append("  </contact>")
     lines.append("  <actuator>")
     for i in model.dfs_order():

@@ -94,6 +94,10 @@ class BodyModel:
     timestep: float
     root_height: float
     exclude: tuple[tuple[str, str], ...] = ()
+    #: body pairs whose contacts yield like flesh (MuJoCo ``<pair>`` with ``soft_solimp`` in place
+    #: of the default contact; simulators without per-pair softness keep them hard)
+    soft_pairs: tuple[tuple[str, str], ...] = ()
+    soft_solimp: tuple[float, ...] = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default
     rgba: tuple[float, float, float, float] = (0.8, 0.6, 0.5, 1.0)
     extra: dict = field(default_factory=dict)
 

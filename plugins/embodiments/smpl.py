@@ -32,6 +32,16 @@ Model (one rigid body per SMPL joint, named after it; the pelvis is the root)
   ``+-torque_limits`` (PHC-like, :data:`TORQUE_LIMITS` times ``torque_scale``).
 * **Contacts.** Excluded: parent-child, grandparent-grandchild and sibling body
   pairs, except the left/right mirror siblings (thighs touch each other).
+  Contacts between the two legs (any of hip, knee, ankle, foot against any of the
+  other side's) yield like flesh: in MuJoCo their impedance (``solimp``) rises from 0
+  at touching to 0.95, MuJoCo's default for every other contact, at
+  ``leg_contact_depth`` (10 cm) of penetration, steeply near the end
+  (:data:`LEG_CONTACT_SOLIMP`). The capsules are thicker than captured legs: the
+  test clips put them into each other on half their frames, on 23% by more than 1 cm
+  and by up to 10 cm, and a hard contact's first impulse stopped a running
+  clip's swinging leg within a frame. Hip adduction at the full 300 N m on both
+  sides presses them 10 cm into each other, not through. PyBullet has no per-pair
+  softness and keeps these contacts hard.
 * **PyBullet.** :meth:`SMPLEmbodiment.load_pybullet` loads the same model
   from a generated URDF (three revolute joints per SMPL joint with 1 g dummy
   links between them), in MuJoCo's qpos layout through
@@ -50,7 +60,7 @@ from physmodpo_core.feet import ANKLE_SOLE_HEIGHT, foot_boxes, sole_points
 
 from ._pybullet import PyBulletAccess
 
-__all__ = ["SMPLParams", "SMPLEmbodiment", "HINGE_ORDER", "JOINT_RANGES", "TORQUE_LIMITS",
+__all__ = ["SMPLParams", "SMPLEmbodiment", "HINGE_ORDER", "JOINT_RANGES", "TORQUE_LIMITS", "LEG_CONTACT_SOLIMP",
            "physmodpo_register_embodiments"]
 
 
@@ -66,6 +76,8 @@ class SMPLParams:
         floor_friction: sliding friction of floor and body contacts.
         timestep: simulation step, seconds (trackers usually override it).
         limit_margin: radians added at both ends of every joint range.
+        leg_contact_depth: contacts between the two legs yield like flesh until this much
+            penetration, m (MuJoCo; 0 = hard, like every other contact). See the module docstring.
     """
 
     density: float = 1000.0
@@ -75,6 +87,11 @@ class SMPLParams:
     floor_friction: float = 1.0
     timestep: float = 0.002
     limit_margin: float = 0.0
+    leg_contact_depth: float = 0.1
+
+    def __post_init__(self):
+        if not 0.0 <= self.leg_contact_depth <= 0.2:
+            raise ValueError(f"leg_contact_depth must be in [0, 0.2] m, got {self.leg_contact_depth}")
 
 
 #: Hinge order per joint (see the module docstring).
@@ -111,6 +128,11 @@ JOINT_RANGES: dict[str, dict[str, tuple[float, float]]] = {
     "left_wrist": {"x": (-1.6, 1.6), "y": (-1.6, 1.6), "z": (-1.0, 1.0)},
     "left_hand": {"x": (-1.2, 1.2), "y": (-1.0, 1.0), "z": (-0.9, 0.9)},
 }
+
+#: MuJoCo ``solimp`` of a contact between the two legs, without its width (``leg_contact_depth``):
+#: impedance from 0 to 0.95, midpoint 0.8 of the width, power 4. It stays under 0.05 to 4 cm,
+#: 0.24 at 6 cm, 0.76 at 8 cm (with a 10 cm width); the spring-damper is MuJoCo's default.
+LEG_CONTACT_SOLIMP = (0.0, 0.95, 0.8, 4.0)
 
 #: Actuator torque limits (N m) per joint, all three hinges (PHC-like magnitudes).
 TORQUE_LIMITS: dict[str, float] = {
@@ -230,9 +252,15 @@ class SMPLEmbodiment(PyBulletAccess):
             for k in range(1, i):
                 if par[k] == par[i] and not _mirror_pair(skel.joint_names[k], skel.joint_names[i]):
                     exclude.add((k, i))
+        soft = {}
+        if p.leg_contact_depth > 0:
+            legs = ("hip", "knee", "ankle", "foot")
+            lo, hi, mid, power = LEG_CONTACT_SOLIMP
+            soft = {"soft_pairs": tuple((f"left_{a}", f"right_{b}") for a in legs for b in legs),
+                    "soft_solimp": (lo, hi, p.leg_contact_depth, mid, power)}
         self.model = BodyModel("smpl", tuple(links), p.density, p.floor_friction, p.timestep,
                                self.standing_root_height,
-                               tuple((skel.joint_names[a], skel.joint_names[b]) for a, b in sorted(exclude)))
+                               tuple((skel.joint_names[a], skel.joint_names[b]) for a, b in sorted(exclude)), **soft)
         order = self.model.dfs_order()
         self.body_names = tuple(skel.joint_names[i] for i in order)
         self.body_of_joint = {n: n for n in skel.joint_names}
