@@ -142,3 +142,20 @@ def test_a_run_s_landings_are_planted_but_not_a_walk_s_dragged_toes(smpl):
     on_walk, off_walk = (_Episode(smpl, model, walk, None, p).ref_contact for p in (tr.params, off))
     assert on_run.sum() > off_run.sum() and np.all(on_run >= off_run)
     np.testing.assert_array_equal(on_walk, off_walk)
+
+
+def test_a_swinging_leg_brushes_past_the_other(embedded_clip):
+    """dash_sad starts mid-stride with the legs' capsules 2 to 5 cm inside each other: a hard contact's
+    first impulse stopped the swinging foot (3.8 m/s) within half a frame, the legs' soft contact
+    lets it swing on (``SMPLParams.leg_contact_depth``)."""
+    from physmodpo_core.skeleton import SMPL_JOINTS
+
+    clip = embedded_clip("dataset-1_dash_sad_001", 6)
+    ankle = SMPL_JOINTS.index("left_ankle")
+    lag = {}
+    for depth in (0.0, 0.1):
+        emb = get_registry().create("embodiment", "smpl", {"leg_contact_depth": depth})
+        r = _track({}, clip, emb)
+        lag[depth] = float(np.linalg.norm(r.motion.positions[2, ankle] - clip.positions[2, ankle]))
+    assert lag[0.0] > 0.12  # measured 19 cm two frames in
+    assert lag[0.1] < 0.07  # 4.5 cm
