@@ -281,10 +281,11 @@ def test_collapse_and_rest_pybullet(emb, pb):
 
 def _pressed_legs(depth: float, torque: float) -> float:
     """Deepest left-right leg penetration (m) over 1 s of both hips adducting at ``torque``, no gravity."""
-    model = mujoco.MjModel.from_xml_string(SMPLEmbodiment(SMPLParams(leg_contact_depth=depth)).mjcf())
+    emb = SMPLEmbodiment(SMPLParams(leg_contact_depth=depth))
+    model = mujoco.MjModel.from_xml_string(emb.mjcf())
     model.opt.gravity[:] = 0.0
     data = mujoco.MjData(model)
-    data.qpos[:] = SMPLEmbodiment().rest_qpos()
+    data.qpos[:] = emb.rest_qpos()
     left, right = model.actuator("left_hip_x").id, model.actuator("right_hip_x").id
     deepest = 0.0
     for _ in range(int(1.0 / model.opt.timestep)):

@@ -48,6 +48,11 @@ def _geom_xml(g, rgba: str, friction: float) -> str:
     raise ValueError(f"unknown geom kind {g.kind!r}")
 
 
+def _geom_name(link: str, k: int, g) -> str:
+    """The MJCF name of geom ``k`` of ``link``: its own, else ``<link>_geom<k>``."""
+    return g.name or f"{link}_geom{k}"
+
+
 def build_mjcf(model: BodyModel) -> str:
     """Return the MJCF XML of ``model`` standing on a floor plane."""
     inertials = model.inertials()
@@ -86,8 +91,8 @@ def build_mjcf(model: BodyModel) -> str:
         lines.append(f'{pad}  <inertial pos="{fmt(com)}" quat="{fmt(quat)}" mass="{fmt(mass)}" '
                      f'diaginertia="{fmt(moments)}"/>')
         for k, g in enumerate(link.geoms):
-            if not g.name and link.name in soft:
-                g = replace(g, name=f"{link.name}_geom{k}")
+            if link.name in soft:
+                g = replace(g, name=_geom_name(link.name, k, g))
             lines.append(f"{pad}  " + _geom_xml(g, rgba, model.friction))
         for c in model.children(i):
             emit(c, depth + 1)
@@ -105,7 +110,7 @@ def build_mjcf(model: BodyModel) -> str:
         for a, b in model.soft_pairs:
             for i, ga in enumerate(links[a].geoms):
                 for j, gb in enumerate(links[b].geoms):
-                    na, nb = ga.name or f"{a}_geom{i}", gb.name or f"{b}_geom{j}"
+                    na, nb = _geom_name(a, i, ga), _geom_name(b, j, gb)
                     lines.append(f"    <pair geom1={quoteattr(na)} geom2={quoteattr(nb)} condim=\"3\" {soft_attrs}/>")
         lines.append("  </contact>")
     lines.append("  <actuator>")
