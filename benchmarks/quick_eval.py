@@ -129,7 +129,7 @@ def main(argv=None) -> int:
         groups[r[1]].append(r)
         if args.verbose:
             print(f"  {r[9]:<48} {'ok ' if r[2] else 'FAIL'} mean {100 * r[3]:5.1f} cm max {100 * r[4]:5.1f} cm "
-                  f"{r[7]:5.1f} s {r[5]} @ {r[6]}")
+                  f"{r[7]:5.1f} s in {r[8]:6.1f} s {r[5]} @ {r[6]}")
     print(f"{'content':<22} {'clips':>5} {'success':>8} {'mean cm':>8} {'max cm':>8}")
     for k in sorted(groups):
         g = groups[k]
