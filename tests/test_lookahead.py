@@ -89,3 +89,32 @@ def test_pruned_rollouts_choose_the_same_plans(smpl, walk, monkeypatch):
     assert full.info["lookahead_pruned_steps"] == 0
     np.testing.assert_array_equal(pruned.motion.root_pos, full.motion.root_pos)
     assert pruned.info["lookahead_rollouts"] == full.info["lookahead_rollouts"]
+
+
+def test_rollouts_step_at_their_own_physics_rate():
+    """``lookahead_physics_hz`` sets the rollouts' physics steps per control step (rounded, at least
+    one, at most the plant's); 0, the default, keeps the plant's rate, and a negative rate is refused."""
+    assert WBCParams().rollout_substeps == 8  # the plant's 480 Hz under 60 Hz control
+    assert WBCParams(lookahead_physics_hz=360).rollout_substeps == 6
+    assert WBCParams(lookahead_physics_hz=2000).rollout_substeps == 8
+    assert WBCParams(lookahead_physics_hz=100).rollout_substeps == 2
+    assert WBCParams(lookahead_physics_hz=10).rollout_substeps == 1
+    assert WBCParams(physics_hz=240, control_hz=120).rollout_substeps == 2
+    with pytest.raises(ValueError, match="lookahead_physics_hz"):
+        WBCParams(lookahead_physics_hz=-1)
+
+
+def test_the_rollout_model_is_a_copy_at_the_rollout_rate(smpl, walk):
+    """The rollouts step a copy of the plant's model at the rollout rate, made once; the plant's own
+    model keeps its rate, and a track reports the rate its rollouts used."""
+    params = {"lookahead_samples": 2, "lookahead_horizon": 0.1, "lookahead_physics_hz": 360}
+    tr = get_registry().create("tracker", "mujoco-wbc", params)
+    model, _, _ = tr._model(smpl)
+    fast = tr._at_rate(model, 360)
+    assert fast is not model and fast is tr._at_rate(model, 360) and tr._at_rate(model, 480) is model
+    assert fast.opt.timestep == pytest.approx(1 / 360) and model.opt.timestep == pytest.approx(1 / 480)
+    assert fast.nv == model.nv and np.array_equal(fast.body_mass, model.body_mass)
+    r = tr.track(walk.slice(0, 10), smpl)
+    assert r.info["lookahead_physics_hz"] == 360 and r.info["physics_hz"] == 480
+    full = _track({**params, "lookahead_physics_hz": 0}, walk.slice(0, 10), smpl)
+    assert full.info["lookahead_physics_hz"] == 480

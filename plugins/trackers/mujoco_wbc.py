@@ -24,6 +24,7 @@ and otherwise keeps its balance, holding the reference's posture loosely.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
@@ -88,6 +89,11 @@ class WBCParams:
     lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
     lookahead_tolerance: float = 0.05  #: ... keep the previous plan unsampled while its rollout costs less, m
     lookahead_reuse: float = 0.0  #: ... no new rollout while the kept plan's rollout predicts that for this long, s (0 = off)
+    # (with 8 samples, on the 44 test clips: at 360 Hz SMPL holds what it holds at the plant's 480 Hz,
+    # 43 and 42 clips at seeds 0 and 1, in two thirds of the time, but the G1 holds 41, 38 and 39
+    # at seeds 0 to 2 against 40 at each, its runs less often; 240 Hz lost SMPL two runs and both
+    # dashes at seed 1, 120 Hz three runs and a dash at seed 0)
+    lookahead_physics_hz: int = 0  #: ... the rollouts' physics rate, Hz, as a whole number of steps per control step, at most physics_hz (0 = physics_hz)
     pb_motor_share: float = 0.05  #: PyBullet: share of each torque limit for a velocity motor holding the predicted joint velocity between control steps (0 = torque only)
     pb_solver_iterations: int = 10  #: PyBullet: constraint solver iterations per step
     masked: bool = False  #: follow only the condition's controlled targets
@@ -110,6 +116,17 @@ class WBCParams:
             raise ValueError(f"smooth_edge must be one of {SMOOTH_EDGES}, got {self.smooth_edge!r}")
         if self.lookahead_samples < 0 or self.lookahead_horizon <= 0 or self.lookahead_every <= 0:
             raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
+        if self.lookahead_physics_hz < 0:
+            raise ValueError(f"lookahead_physics_hz must be >= 0 (0 = physics_hz), got {self.lookahead_physics_hz}")
+
+    @property
+    def rollout_substeps(self) -> int:
+        """Physics steps per control step in the lookahead's rollouts: ``lookahead_physics_hz`` rounded
+        to a whole number of them, at least one and at most the plant's (``physics_hz / control_hz``)."""
+        full = self.physics_hz // self.control_hz
+        if self.lookahead_physics_hz <= 0:
+            return full
+        return min(max(int(round(self.lookahead_physics_hz / self.control_hz)), 1), full)
 
 
 def prepare_model(embodiment, params: WBCParams):
@@ -709,7 +726,8 @@ class _Lookahead:
 
     Every ``lookahead_every`` seconds the current state is copied into a scratch simulation and
     ``lookahead_samples`` candidate plans are rolled out for ``lookahead_horizon`` seconds with the
-    same controller: the previous plan (decayed), no shift, and the previous plan plus Gaussian
+    same controller at the same control rate, the physics stepping at the plant's rate or at
+    ``lookahead_physics_hz``: the previous plan (decayed), no shift, and the previous plan plus Gaussian
     noise (``lookahead_sigma``); while the previous plan's own rollout costs less than
     ``lookahead_tolerance`` it is kept without trying the others. A plan shifts the root and
     centre-of-mass targets and the swing-foot targets horizontally (see :meth:`MujocoWBC._control`),
@@ -722,14 +740,16 @@ class _Lookahead:
     """
 
     def __init__(self, tracker, ep, model, kp, kd, seed: int):
-        # Rollouts at the tracker's own rates: at 240/30 Hz (four times cheaper) they predicted
-        # the body too poorly (walking success 0.27 against 0.67).
-        self.tr, self.ep, self.model = tracker, ep, model
+        # Rollouts at the tracker's control rate, the physics at lookahead_physics_hz (the plant's
+        # rate by default): at 240/30 Hz (control at half rate too) they predicted the body too
+        # poorly (walking success 0.27 against 0.67).
+        self.tr, self.ep = tracker, ep
         self.p = p = tracker.params
+        self.n_sub = p.rollout_substeps
+        self.model = model = tracker._at_rate(model, self.n_sub * p.control_hz)
         self.scratch = tracker._data(model)
         self.plant = _MujocoPlant(model, kp, kd)
         self.rng = np.random.default_rng(seed)
-        self.n_sub = p.physics_hz // p.control_hz
         self.interval = 1.0 / p.control_hz
         self.steps = max(int(round(p.lookahead_horizon * p.control_hz)), 1)
         self.rollouts, self.seconds, self.reused, self.pruned_steps = 0, 0.0, 0, 0
@@ -851,6 +871,7 @@ class MujocoWBC:
         self._models: dict[int, tuple] = {}
         self._spare: dict[int, tuple] = {}  # id(model) -> (model, MjData kept from finished tracks)
         self._spare_controllers: dict[int, tuple] = {}  # id(model) -> (model, controllers of finished episodes)
+        self._rates: dict[tuple, tuple] = {}  # (id(model), Hz) -> (model, its copy stepping at that rate)
 
     def _data(self, model, reset: bool = True):
         """An ``MjData`` of ``model`` in its reset state (``mj_resetData``, the state a new one starts in),
@@ -905,6 +926,17 @@ class MujocoWBC:
     def _rollout_model(self, embodiment, model):
         """The MuJoCo model the lookahead rolls its candidate plans out in (here the plant's own)."""
         return model
+
+    def _at_rate(self, model, hz: int):
+        """``model``, or a copy of it stepping at ``hz`` (made once per model and rate)."""
+        if abs(model.opt.timestep * hz - 1.0) < 1e-12:
+            return model
+        key = (id(model), int(hz))
+        if key not in self._rates:
+            fast = copy.copy(model)
+            fast.opt.timestep = 1.0 / hz
+            self._rates[key] = (model, fast)  # (the model is held too, so that its id stays its own)
+        return self._rates[key][1]
 
     def _track(self, reference, embodiment, condition, info, t0):
         import mujoco
@@ -968,7 +1000,8 @@ class MujocoWBC:
         if planner is not None:
             info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds,
                          "lookahead_pruned_steps": planner.pruned_steps,
-                         "lookahead_reused": planner.reused})
+                         "lookahead_reused": planner.reused,
+                         "lookahead_physics_hz": planner.n_sub * self.params.control_hz})
         return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
 
     def _control(self, ep, data, t: float, shift: np.ndarray):
