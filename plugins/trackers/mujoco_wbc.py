@@ -91,8 +91,8 @@ class WBCParams:
     lookahead_reuse: float = 0.0  #: ... no new rollout while the kept plan's rollout predicts that for this long, s (0 = off)
     # (with 8 samples, on the 44 test clips: at 360 Hz SMPL holds what it holds at the plant's 480 Hz,
     # 43 and 42 clips at seeds 0 and 1, in two thirds of the time, but the G1 holds 41, 38 and 39
-    # at seeds 0 to 2 against 40 at each, its runs less often; 240 Hz lost SMPL two runs and both
-    # dashes at seed 1, 120 Hz three runs and a dash at seed 0)
+    # at seeds 0 to 2 against 40 at each, its runs less often; 240 Hz lost SMPL a run and both
+    # dashes at seed 1, 120 Hz two runs and a dash at seed 0)
     lookahead_physics_hz: int = 0  #: ... the rollouts' physics rate, Hz, as a whole number of steps per control step, at most physics_hz (0 = physics_hz)
     pb_motor_share: float = 0.05  #: PyBullet: share of each torque limit for a velocity motor holding the predicted joint velocity between control steps (0 = torque only)
     pb_solver_iterations: int = 10  #: PyBullet: constraint solver iterations per step
