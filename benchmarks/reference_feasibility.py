@@ -2,6 +2,7 @@
 
     python benchmarks/reference_feasibility.py                     # SMPL, test split, per content
     python benchmarks/reference_feasibility.py --smooth 0.03,0.1   # and with heavier reference smoothing
+    python benchmarks/reference_feasibility.py --deepmimic         # and PyBullet's DeepMimic clips
 
 For every frame of every non-acrobatic clip, the wrench the root needs for the reference's
 accelerations is matched by friction-cone forces at the sole corners the tracker plants
@@ -26,13 +27,24 @@ import numpy as np
 from quick_eval import ACROBATIC  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 
+def _clip(source, split: str):
+    """The motion of a job's ``source``: an index into the split, or a DeepMimic file's path."""
+    if isinstance(source, int):
+        from physmodpo_core.data.dataset import load_default
+
+        return load_default(split)[source]
+    from physmodpo_core.data.deepmimic import import_deepmimic
+
+    (m, _), = import_deepmimic([source])
+    return m.replace(meta={**m.meta, "content": f"deepmimic-{m.meta.get('content', '?')}"})
+
+
 def _work(job):
-    i, emb_name, smooth, seconds, split = job
+    source, emb_name, smooth, seconds, split = job
     from physmodpo_core import get_registry
-    from physmodpo_core.data.dataset import load_default
     from physmodpo_plugins.trackers.mujoco_wbc import WBCParams, reference_wrench_residual
 
-    m = load_default(split)[i]
+    m = _clip(source, split)
     if seconds > 0:
         m = m.slice(0, min(m.n_frames, int(seconds * m.fps) + 1))
     emb = get_registry().create("embodiment", emb_name, {})
@@ -50,6 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated content labels (substring match)")
     ap.add_argument("--seconds", type=float, default=0.0, help="only the first seconds of each clip")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--deepmimic", action="store_true", help="also PyBullet's non-acrobatic DeepMimic clips")
     args = ap.parse_args(argv)
     try:
         smooths = [float(s) for s in args.smooth.split(",") if s]
@@ -61,10 +74,16 @@ def main(argv=None) -> int:
 
     clips = load_default(args.split)
     only = [s for s in args.only.split(",") if s]
-    idx = [i for i, m in enumerate(clips)
-           if not any(a in str(m.meta.get("content", "")) for a in ACROBATIC)
-           and (not only or any(s in str(m.meta.get("content", "")) for s in only))]
-    jobs = [(i, args.embodiment, s, args.seconds, args.split) for s in smooths for i in idx]
+    def wanted(content: str) -> bool:
+        return not any(a in content for a in ACROBATIC) and (not only or any(s in content for s in only))
+
+    sources: list = [i for i, m in enumerate(clips) if wanted(str(m.meta.get("content", "")))]
+    if args.deepmimic:
+        from physmodpo_core.data.deepmimic import pybullet_motion_files
+
+        sources += [str(p) for p in pybullet_motion_files()
+                    if wanted("deepmimic-" + p.stem[len("humanoid3d_"):])]
+    jobs = [(i, args.embodiment, s, args.seconds, args.split) for s in smooths for i in sources]
     if args.jobs > 1:
         import multiprocessing as mp
 

@@ -50,3 +50,14 @@ def test_quick_eval_prints_the_table_and_refuses_bad_embodiment_params():
     bad = _run("quick_eval.py", "--only", "bow", "--emb-set", "no_such_param=1")
     assert bad.returncode != 0
     assert bad.stderr.strip().splitlines()[-1].startswith("--emb-set:") and "no_such_param" in bad.stderr
+
+
+def test_reference_feasibility_covers_the_deepmimic_clips():
+    """``--deepmimic`` adds PyBullet's non-acrobatic DeepMimic clips, each its own row; the walk's
+    first half second already holds frames that no friction-cone forces at its planted soles carry."""
+    r = _run("reference_feasibility.py", "--deepmimic", "--only", "deepmimic-walk", "--seconds", "0.5")
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()[1:] if line.strip()}
+    assert set(rows) == {"deepmimic-walk", "ALL"}
+    clips, infeasible, moment = rows["deepmimic-walk"]
+    assert int(clips) == 1 and 0.0 < float(infeasible) < 1.0 and float(moment) > 0
