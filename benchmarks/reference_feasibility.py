@@ -74,6 +74,7 @@ def main(argv=None) -> int:
 
     clips = load_default(args.split)
     only = [s for s in args.only.split(",") if s]
+
     def wanted(content: str) -> bool:
         return not any(a in content for a in ACROBATIC) and (not only or any(s in content for s in only))
 
