@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import os
 import sys
 
@@ -33,9 +34,15 @@ def _clip(source, split: str):
         from physmodpo_core.data.dataset import load_default
 
         return load_default(split)[source]
+    return _deepmimic_clip(source)
+
+
+@functools.lru_cache(maxsize=None)
+def _deepmimic_clip(path: str):
+    """A DeepMimic clip fitted to SMPL, once per process (every smoothing value's job reuses it)."""
     from physmodpo_core.data.deepmimic import import_deepmimic
 
-    (m, _), = import_deepmimic([source])
+    (m, _), = import_deepmimic([path])
     return m.replace(meta={**m.meta, "content": f"deepmimic-{m.meta.get('content', '?')}"})
 
 
