@@ -110,16 +110,77 @@ def test_mass_human_range_in_both_sims(emb, mj, pb):
 
 
 def test_link_inertias_agree(emb, mj, pb):
+    """PyBullet's links have MuJoCo's masses and inertias, less the dummies' share (2 g of the link's mass),
+    plus, on the links with rotors, the rotor of their last hinge."""
+    from physmodpo_plugins.embodiments._urdf_builder import rotor_inertias
+
     body = emb.load_pybullet(pb)
     links = emb.pybullet_link_indices(pb, body)
+    sizes = rotor_inertias(emb.model, emb.pybullet_rotor_links)
+    assert emb.pybullet_rotor_links and max(sizes.values()) > 0.005
     for name, li in links.items():
         b = mj.body(name).id
         dyn = p.getDynamicsInfo(body, li, physicsClientId=pb)
         n_dummy = 0 if name == "pelvis" else 2
         assert abs(dyn[0] + n_dummy * 1e-3 - mj.body_mass[b]) < 1e-6, name
-        # PyBullet's link inertia is the MuJoCo one less the dummies' share (2 g of the link's mass)
         scale = dyn[0] / mj.body_mass[b]
-        np.testing.assert_allclose(np.sort(dyn[2]), np.sort(mj.body_inertia[b]) * scale, rtol=1e-6, err_msg=name)
+        want = mj.body_inertia[b] * scale
+        if name in emb.pybullet_rotor_links:
+            want = want + sizes[next(l for l in emb.model.links if l.name == name).hinges[-1].name]
+        np.testing.assert_allclose(np.sort(dyn[2]), np.sort(want), rtol=1e-6, err_msg=name)
+    # with one armature on every hinge only the lowest links get rotors, of that armature
+    assert {h for h, r in sizes.items() if r > 0} == {f"{s}_{j}_{a}" for s in ("left", "right")
+                                                      for j, a in (("foot", "z"), ("hand", "y"))}
+    assert max(sizes.values()) == pytest.approx(emb.params.armature)
+
+
+def _joint_space_inertia(emb, pb):
+    """(hinge names, PyBullet's and MuJoCo's (armature included) joint-space inertia diagonals) in the
+    rest pose, in :attr:`joint_names` order."""
+    body = emb.load_pybullet(pb)
+    movable = [j for j in range(p.getNumJoints(body, physicsClientId=pb))
+               if p.getJointInfo(body, j, physicsClientId=pb)[2] != p.JOINT_FIXED]
+    mass = np.array(p.calculateMassMatrix(body, [0.0] * len(movable), physicsClientId=pb))
+    idx = [movable.index(j) for j in emb.pybullet_joint_indices(pb, body)]
+    pb_diag = np.diag(mass[6:, 6:])[idx]
+    m = emb.mujoco_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = emb.rest_qpos()
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    return emb.joint_names, pb_diag, np.diag(full)[6:], m.dof_armature[6:]
+
+
+def test_rotors_give_pybullet_the_armature_of_mujoco(pb):
+    """PyBullet has no armature: the rotors on the distal links give their hinges MuJoCo's joint-space
+    inertia (armature included) in the rest pose; without rotors
+    PyBullet's is MuJoCo's less the armature (to the dummies' grams)."""
+    emb = SMPLEmbodiment()
+    names, pb_diag, mj_diag, armature = _joint_space_inertia(emb, pb)
+    rotor = np.array([n.rsplit("_", 1)[0] in emb.pybullet_rotor_links for n in names])
+    assert rotor.sum() == 24  # ankles, toes, wrists, hands: three hinges each
+    np.testing.assert_allclose(pb_diag[rotor], mj_diag[rotor], rtol=1e-3, atol=1e-4)
+    # the hinges above them carry the rotors too (a body, unlike an armature): a little
+    extra = pb_diag[~rotor] - (mj_diag[~rotor] - armature[~rotor])
+    assert extra.min() > -1e-3 and extra.max() < 0.045
+    bare = SMPLEmbodiment(SMPLParams(pybullet_rotors=""))
+    assert not bare.pybullet_rotor_links
+    _, pb_bare, mj_bare, arm_bare = _joint_space_inertia(bare, pb)
+    np.testing.assert_allclose(pb_bare, mj_bare - arm_bare, rtol=1e-3, atol=1e-4)
+    assert np.abs(pb_bare[rotor] - mj_bare[rotor]).min() > 0.015  # what the rotors stand in for
+
+
+def test_pybullet_rotor_names_are_checked():
+    assert SMPLEmbodiment(SMPLParams(pybullet_rotors="left_hand")).pybullet_rotor_links == {"left_hand"}
+    assert SMPLEmbodiment(SMPLParams(pybullet_rotors=" foot , hand")).pybullet_rotor_links == {
+        "left_foot", "right_foot", "left_hand", "right_hand"}
+    with pytest.raises(ValueError, match="pybullet_rotors: no joint named 'toe'"):
+        SMPLParams(pybullet_rotors="toe").rotor_links(smpl_skeleton().joint_names)
+    with pytest.raises(ValueError, match="pybullet_rotors: no joint named 'pelvis'"):
+        SMPLEmbodiment(SMPLParams(pybullet_rotors="pelvis"))
+    with pytest.raises(ValueError, match="comma-separated"):
+        SMPLParams(pybullet_rotors=["foot"])
 
 
 # ----------------------------------------------------------------------------- kinematics

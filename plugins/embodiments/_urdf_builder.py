@@ -16,13 +16,26 @@ Conventions of the helpers below:
 * PyBullet's base pose is that of the base *inertial* frame; the helpers
   convert, so callers only ever see the pelvis link frame.
 
+Rotors (``rotors``, a set of link names): PyBullet has no joint armature. For
+the links named, the hinges get rotors in its place: a rotational inertia equal
+about every axis (a sphere's: it adds no gyroscopic torque; a disc spinning about
+the hinge axis made the passive body gain energy in PyBullet until it flew off)
+on the dummy link after a hinge or, for the last hinge, added to the link's own.
+Their sizes (:func:`rotor_inertias`) make PyBullet's joint-space inertia on those
+hinges, in the rest pose, equal MuJoCo's with its armature. With the same
+armature on every hinge that puts all of it on the lowest links named: the SMPL
+default gives the toes and hands 0.02 kg m^2 each, which their ankles and wrists
+turn with too. A rotor is a body, so unlike MuJoCo's armature it also adds to the
+inertia of every joint above it (0.02 to 0.04 kg m^2: a few per cent of a knee's
+or the spine's).
+
 Differences from MuJoCo that remain (documented):
-PyBullet has no joint armature, and the URDF's joint damping is 0 (see
-:func:`build_urdf`), so the passive PyBullet body is livelier than the MuJoCo
-one (damping 2 N m s/rad, armature 0.02 kg m^2 by default); the dummy links'
-``DUMMY_MASS`` (1 g each) is taken out of their link's mass, so the totals are
-equal, the mass distribution differs by grams; Bullet contacts are rigid,
-MuJoCo's soft.
+PyBullet has no joint armature beyond those rotors, and the URDF's joint damping
+is 0 (see :func:`build_urdf`), so the passive PyBullet body is livelier than the
+MuJoCo one (damping 2 N m s/rad, armature 0.02 kg m^2 by default); the dummy
+links' ``DUMMY_MASS`` (1 g each) is taken out of their link's mass, so the
+totals are equal, the mass distribution differs by grams; Bullet contacts are
+rigid, MuJoCo's soft.
 """
 
 from __future__ import annotations
@@ -39,7 +52,7 @@ from physmodpo_core.rotations import matrix_to_euler
 from ._model import BodyModel, _frame_z_to, fmt
 
 __all__ = ["build_urdf", "PyBulletLayout", "load_into_pybullet", "set_qpos", "get_state", "link_frames",
-           "DUMMY_MASS"]
+           "DUMMY_MASS", "rotor_inertias"]
 
 #: Mass (kg) and inertia (kg m^2) of each dummy link between stacked hinges.
 DUMMY_MASS = 1e-3
@@ -74,7 +87,50 @@ def _shape_xml(g) -> tuple[str, str]:
     return origin, geom
 
 
-def build_urdf(model: BodyModel, *, damping: bool = False) -> str:
+def rotor_inertias(model: BodyModel, rotors) -> dict[str, float]:
+    """Rotor inertia (kg m^2, the same about every axis) per hinge of the links in ``rotors``, sized so
+    that in the rest pose PyBullet's joint-space inertia on each of those hinges exceeds the body's
+    own by the hinge's armature.
+
+    A rotor after hinge ``j`` turns with ``j`` and every hinge above it, and adds its inertia to each
+    of their diagonal entries. The sizes are the non-negative least-squares fit of the rotor hinges'
+    entries to their armatures: exact when the hinges above a rotor need at least what it gives
+    them, as with one armature for every hinge (then only the lowest link of each chain named gets
+    a rotor).
+    """
+    from scipy.optimize import nnls
+
+    names = {l.name for l in model.links}
+    unknown = sorted(set(rotors) - names)
+    if unknown:
+        raise ValueError(f"rotors: no link named {unknown[0]!r}")
+    hinges, turns_with = [], []  # the rotor hinges, and for each the hinges its rotor turns with
+    for link in model.links:
+        if link.name not in rotors:
+            continue
+        chain = []
+        j = link.parent
+        while j >= 0:
+            chain += model.links[j].hinges
+            j = model.links[j].parent
+        for k, h in enumerate(link.hinges):
+            hinges.append(h)
+            turns_with.append([h, *link.hinges[:k], *chain])
+    if not hinges:
+        return {}
+    row = {h.name: n for n, h in enumerate(hinges)}
+    a = np.zeros((len(hinges), len(hinges)))  # a[i, j]: hinge i's diagonal entry per unit of rotor j
+    for j, (h, ups) in enumerate(zip(hinges, turns_with)):
+        for u in ups:
+            i = row.get(u.name)
+            if i is not None:
+                a[i, j] = 1.0
+    sizes, _ = nnls(a, np.array([h.armature for h in hinges]))
+    sizes[sizes < 1e-9 * max(float(sizes.max()), 1e-300)] = 0.0  # (the solver's round-off, not rotors)
+    return {h.name: float(r) for h, r in zip(hinges, sizes)}
+
+
+def build_urdf(model: BodyModel, *, damping: bool = False, rotors=frozenset()) -> str:
     """Return the URDF XML of ``model`` (the body only; no floor).
 
     Joint damping is written as 0 unless ``damping``: PyBullet applies URDF joint
@@ -98,11 +154,13 @@ def build_urdf(model: BodyModel, *, damping: bool = False) -> str:
             out.append(f'    <visual>{origin}<geometry>{geom}</geometry><material name="skin"/></visual>')
         out.append("  </link>")
 
-    def dummy_xml(name: str) -> None:
-        d = fmt(DUMMY_INERTIA)
+    def dummy_xml(name: str, rotor: float) -> None:
+        m = np.full(3, DUMMY_INERTIA + rotor)
         out.append(f'  <link name={quoteattr(name)}><inertial><origin xyz="0 0 0" rpy="0 0 0"/>'
-                   f'<mass value="{fmt(DUMMY_MASS)}"/><inertia ixx="{d}" ixy="0" ixz="0" iyy="{d}" iyz="0" '
-                   f'izz="{d}"/></inertial></link>')
+                   f'<mass value="{fmt(DUMMY_MASS)}"/><inertia ixx="{fmt(m[0])}" ixy="0" ixz="0" iyy="{fmt(m[1])}" '
+                   f'iyz="0" izz="{fmt(m[2])}"/></inertial></link>')
+
+    sizes = rotor_inertias(model, rotors)
 
     for i in model.dfs_order():
         link = model.links[i]
@@ -110,7 +168,13 @@ def build_urdf(model: BodyModel, *, damping: bool = False) -> str:
         # the dummy links' mass comes out of the link's own, so the totals match the MJCF exactly
         n_dummy = max(len(link.hinges) - 1, 0)
         scale = (mass - n_dummy * DUMMY_MASS) / mass
-        link_xml(link.name, mass * scale, com, moments * scale, axes, link.geoms)
+        moments = moments * scale
+        rotor = [sizes.get(h.name, 0.0) for h in link.hinges]
+        if rotor:
+            # the last hinge's rotor turns with the link itself: the same about every axis, it adds
+            # to the principal moments (and, massless, about the centre of mass as about any point)
+            moments = moments + rotor[-1]
+        link_xml(link.name, mass * scale, com, moments, axes, link.geoms)
         if link.parent < 0:
             continue
         parent = model.links[link.parent].name
@@ -122,7 +186,7 @@ def build_urdf(model: BodyModel, *, damping: bool = False) -> str:
         prev = parent
         for k, (h, child) in enumerate(zip(link.hinges, chain)):
             if child != link.name:
-                dummy_xml(child)
+                dummy_xml(child, rotor[k])
             xyz = fmt(link.pos) if k == 0 else "0 0 0"
             out.append(f'  <joint name={quoteattr(h.name)} type="revolute"><parent link={quoteattr(prev)}/>'
                        f'<child link={quoteattr(child)}/><origin xyz="{xyz}" rpy="0 0 0"/>'
@@ -154,7 +218,8 @@ class PyBulletLayout:
 
 
 def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *, floor: bool = True,
-                       configure_world: bool = True, self_collision: bool = True) -> tuple[int, PyBulletLayout]:
+                       configure_world: bool = True, self_collision: bool = True,
+                       rotors=frozenset()) -> tuple[int, PyBulletLayout]:
     """Load ``model`` into PyBullet client ``client``; returns ``(body id, layout)``.
 
     The body starts in the rest pose at ``model.root_height``. Default velocity
@@ -162,11 +227,12 @@ def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *,
     caller applies torques (``TORQUE_CONTROL``). With ``floor`` a static plane
     is added; with ``configure_world`` gravity is -9.81 and the time step is
     ``model.timestep``. Friction: PyBullet multiplies the two surfaces'
-    coefficients, so floor and links each get ``sqrt(model.friction)``.
+    coefficients, so floor and links each get ``sqrt(model.friction)``. ``rotors``: see
+    :func:`build_urdf`.
     """
     import pybullet as p
 
-    text = build_urdf(model)
+    text = build_urdf(model, rotors=rotors)
     fd, path = tempfile.mkstemp(prefix=f"{model.name}_", suffix=".urdf")
     try:
         with os.fdopen(fd, "w") as f:

@@ -78,6 +78,11 @@ class SMPLParams:
         limit_margin: radians added at both ends of every joint range.
         leg_contact_depth: contacts between the two legs yield like flesh until this much
             penetration, m (MuJoCo; 0 = hard, like every other contact). See the module docstring.
+        pybullet_rotors: comma-separated joints (``ankle`` for both sides, or ``left_ankle``) whose
+            hinges get rotors in PyBullet in place of the armature it lacks ("" = none; see
+            :mod:`._urdf_builder`). The distal links (0.1 to 1.4 kg) need it most: without it, in
+            the rest pose, the toes' and hands' hinges are 50 to 500 times lighter there than in
+            MuJoCo, the ankles' and wrists' 2 to 80 times.
     """
 
     density: float = 1000.0
@@ -88,10 +93,26 @@ class SMPLParams:
     timestep: float = 0.002
     limit_margin: float = 0.0
     leg_contact_depth: float = 0.1
+    pybullet_rotors: str = "ankle,foot,wrist,hand"
 
     def __post_init__(self):
         if not 0.0 <= self.leg_contact_depth <= 0.2:
             raise ValueError(f"leg_contact_depth must be in [0, 0.2] m, got {self.leg_contact_depth}")
+        if not isinstance(self.pybullet_rotors, str):
+            raise ValueError(f"pybullet_rotors must be a comma-separated string of joint names, "
+                             f"got {self.pybullet_rotors!r}")
+
+    def rotor_links(self, joint_names) -> frozenset:
+        """The links :attr:`pybullet_rotors` names, among ``joint_names``."""
+        out = set()
+        for key in (k.strip() for k in self.pybullet_rotors.split(",")):
+            if not key:
+                continue
+            hit = [n for n in joint_names if n != "pelvis" and (n == key or n in (f"left_{key}", f"right_{key}"))]
+            if not hit:
+                raise ValueError(f"pybullet_rotors: no joint named {key!r} (or left_/right_{key})")
+            out.update(hit)
+        return frozenset(out)
 
 
 #: Hinge order per joint (see the module docstring).
@@ -291,6 +312,12 @@ class SMPLEmbodiment(PyBulletAccess):
         self.body_masses = {l.name: m[0] for l, m in zip(self.model.links, inert)}
         self.total_mass = float(sum(self.body_masses.values()))
         self.sole_points = sole_points(skel)
+        from ._urdf_builder import rotor_inertias
+
+        #: links whose hinges get rotors in PyBullet (:attr:`SMPLParams.pybullet_rotors`), and the
+        #: rotors' inertias per hinge name (kg m^2, the same about every axis; see ``_urdf_builder``)
+        self.pybullet_rotor_links = p.rotor_links(skel.joint_names)
+        self.pybullet_rotor_inertias = rotor_inertias(self.model, self.pybullet_rotor_links)
         self._pb_layouts: dict[tuple[int, int], object] = {}
 
     # ------------------------------------------------------------------ models
@@ -308,7 +335,7 @@ class SMPLEmbodiment(PyBulletAccess):
         """The URDF XML that :meth:`load_pybullet` loads (body only)."""
         from ._urdf_builder import build_urdf
 
-        return build_urdf(self.model)
+        return build_urdf(self.model, rotors=self.pybullet_rotor_links)
 
     def mujoco_model(self):
         """A fresh ``mujoco.MjModel`` compiled from :meth:`mjcf`."""
@@ -336,7 +363,7 @@ class SMPLEmbodiment(PyBulletAccess):
         from ._urdf_builder import load_into_pybullet
 
         body, layout = load_into_pybullet(client, self.model, list(self.joint_names), floor=floor,
-                                          configure_world=configure_world)
+                                          configure_world=configure_world, rotors=self.pybullet_rotor_links)
         self._pb_layouts[(client, body)] = layout
         return body
 

@@ -6,6 +6,13 @@ The controller computes its dynamics on a MuJoCo copy of the same body, synchron
 PyBullet's state at every control step, so a spec swaps the simulator and nothing else
 (same params, same controller, same failure checks).
 
+PyBullet has no joint armature either. On the SMPL body's distal links rotors stand in for it
+(``SMPLParams.pybullet_rotors``: the toes' and hands' inertia raised by the armature, 0.02 kg m^2, see
+``plugins/embodiments/_urdf_builder.py``), and the controller's MuJoCo copy has the same rotors and
+no armature, so its dynamics are PyBullet's. Without them those hinges were 50 to 500 times lighter
+than in MuJoCo, and the tracker held 41% of the test clips and no walk (45% of the training clips);
+with them 48% and 57%, and 12 of the 41 training walks (MuJoCo: 70% and 75%).
+
 PyBullet has no implicit joint damping, and explicit damping on top of the controller made
 the light links of the URDF (1 g between a joint's three hinges) unstable. Between control
 steps each joint therefore gets the controller's torque (within ``1 - pb_motor_share`` of its
@@ -121,16 +128,31 @@ class PyBulletWBC(MujocoWBC):
     def __init__(self, params: WBCParams | None = None, name: str = "pybullet-wbc"):
         super().__init__(params or PyBulletWBCParams(), name)
         self._rollout_models: dict[int, tuple] = {}
+        self._synced: dict[int, object] = {}  # id(model) -> the models made PyBullet's body
         p = self.params
         if p.control_hz < MIN_CONTROL_HZ:
             rate = MIN_CONTROL_HZ if p.physics_hz % MIN_CONTROL_HZ == 0 else p.physics_hz
             self.params = replace(p, control_hz=rate)
 
     def _model(self, embodiment):
-        model, kp, kd = super()._model(embodiment)
+        model, kp, kd = super()._model(embodiment)  # (made once per embodiment and kept: change it once)
+        if id(model) in self._synced:
+            return model, kp, kd
+        self._synced[id(model)] = model
         # the controller's dynamics must be PyBullet's: its URDF bodies have no armature, joint
-        # damping or friction loss
+        # damping or friction loss, but may have rotors in the armature's place
         model.dof_armature[:] = 0.0
+        for hinge, inertia in getattr(embodiment, "pybullet_rotor_inertias", {}).items():
+            j = model.joint(hinge).id
+            b = int(model.jnt_bodyid[j])
+            if j == model.body_jntadr[b] + model.body_jntnum[b] - 1:
+                # a link's last hinge: its rotor turns with the link, so it is the link's inertia
+                # (the same about every axis: it adds to the principal moments); exact
+                model.body_inertia[b] += inertia
+            else:
+                # on PyBullet's dummy link after the hinge, which MuJoCo does not have: as an armature
+                # (then only the hinge's own inertia matches, not the hinges above it)
+                model.dof_armature[model.jnt_dofadr[j]] += inertia
         model.dof_damping[:] = 0.0
         model.dof_frictionloss[:] = 0.0
         return model, kp, kd
