@@ -72,7 +72,8 @@ class SMPLParams:
         density: body density, kg/m^3 (1000 gives about 71 kg).
         torque_scale: multiplies every entry of :data:`TORQUE_LIMITS`.
         joint_damping: viscous damping of every hinge, N m s / rad.
-        armature: rotor inertia added to every hinge, kg m^2 (MuJoCo only).
+        armature: rotor inertia added to every hinge, kg m^2 (MuJoCo; PyBullet has none, see
+            ``pybullet_rotors``).
         floor_friction: sliding friction of floor and body contacts.
         timestep: simulation step, seconds (trackers usually override it).
         limit_margin: radians added at both ends of every joint range.
