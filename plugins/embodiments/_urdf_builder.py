@@ -26,8 +26,9 @@ hinges, in the rest pose, equal MuJoCo's with its armature. With the same
 armature on every hinge that puts all of it on the lowest links named: the SMPL
 default gives the toes and hands 0.02 kg m^2 each, which their ankles and wrists
 turn with too. A rotor is a body, so unlike MuJoCo's armature it also adds to the
-inertia of every joint above it (0.02 to 0.04 kg m^2: a few per cent of a knee's
-or the spine's).
+joint-space inertia of every hinge above it and to their couplings: with the
+defaults those hinges get 0.02 to 0.04 kg m^2 more than the bare body, where
+MuJoCo's armature gives each of them 0.02.
 
 Differences from MuJoCo that remain (documented):
 PyBullet has no joint armature beyond those rotors, and the URDF's joint damping
