@@ -101,8 +101,8 @@ def _pybullet_joint_mass_matrix(emb, client, body, qpos):
 @pytest.mark.parametrize("rotors", ["ankle,foot,wrist,hand", ""])
 def test_the_controllers_view_has_pybullets_inertia(rotors):
     """With or without the rotors that stand in for the armature, the MuJoCo model the controller computes
-    PyBullet's dynamics with has PyBullet's joint-space inertia (to the grams of the dummy links), in any
-    pose, and asking for it again does not add the rotors twice."""
+    PyBullet's dynamics with has PyBullet's joint-space inertia (to the grams of the dummy links) in random
+    poses, and asking for it again does not add the rotors twice."""
     import mujoco
     import pybullet as pb
 
