@@ -16,19 +16,17 @@ Conventions of the helpers below:
 * PyBullet's base pose is that of the base *inertial* frame; the helpers
   convert, so callers only ever see the pelvis link frame.
 
-Rotors (``rotors``, a set of link names): PyBullet has no joint armature. For
-the links named, the hinges get rotors in its place: a rotational inertia equal
-about every axis (a sphere's: it adds no gyroscopic torque; a disc spinning about
-the hinge axis made the passive body gain energy in PyBullet until it flew off)
-on the dummy link after a hinge or, for the last hinge, added to the link's own.
-Their sizes (:func:`rotor_inertias`) make PyBullet's joint-space inertia on those
-hinges, in the rest pose, equal MuJoCo's with its armature. With the same
-armature on every hinge that puts all of it on the lowest links named: the SMPL
-default gives the toes and hands 0.02 kg m^2 each, which their ankles and wrists
-turn with too. A rotor is a body, so unlike MuJoCo's armature it also adds to the
-joint-space inertia of every hinge above it and to their couplings: with the
-defaults those hinges get 0.02 to 0.04 kg m^2 more than the bare body, where
-MuJoCo's armature gives each of them 0.02.
+Rotors (``rotors``, inertia per hinge name from :func:`rotor_inertias`): PyBullet
+has no joint armature. A rotor stands in for it: a rotational inertia equal about
+every axis (a sphere's: it adds no gyroscopic torque; a disc spinning about the
+hinge axis made the passive body gain energy in PyBullet until it flew off)
+added to the inertia of the link the hinge moves. Their sizes make PyBullet's
+joint-space inertia on the named links' hinges, in the rest pose, equal MuJoCo's
+with its armature: the SMPL default gives the toes and hands 0.02 kg m^2 each,
+which their ankles and wrists turn with too. A rotor is a body, so unlike
+MuJoCo's armature it also adds to the joint-space inertia of every hinge above it
+and to their couplings: with the defaults those hinges get 0.02 to 0.04 kg m^2
+more than the bare body, where MuJoCo's armature gives each of them 0.02.
 
 Differences from MuJoCo that remain (documented):
 PyBullet has no joint armature beyond those rotors, and the URDF's joint damping
@@ -89,15 +87,14 @@ def _shape_xml(g) -> tuple[str, str]:
 
 
 def rotor_inertias(model: BodyModel, rotors) -> dict[str, float]:
-    """Rotor inertia (kg m^2, the same about every axis) per hinge of the links in ``rotors``, sized so
-    that in the rest pose PyBullet's joint-space inertia on each of those hinges exceeds the body's
-    own by the hinge's armature.
+    """Rotor inertia (kg m^2, the same about every axis) of each link in ``rotors``, keyed by its last
+    hinge's name, sized so that in the rest pose PyBullet's joint-space inertia on each of those links'
+    hinges exceeds the body's own by the hinge's armature.
 
-    A rotor after hinge ``j`` turns with ``j`` and every hinge above it, and adds its inertia to each
-    of their diagonal entries. The sizes are the non-negative least-squares fit of the rotor hinges'
-    entries to their armatures: exact when the hinges above a rotor need at least what it gives
-    them, as with one armature for every hinge (then only the lowest link of each chain named gets
-    a rotor).
+    A link's rotor turns with every hinge from the link's up, and adds its inertia to each of their
+    diagonal entries. The sizes are the non-negative least-squares fit of the named links' hinges'
+    entries to their armatures: exact when a link's hinges share one armature, and the links above
+    it need no more than it gives them (then only the lowest link of each chain named gets a rotor).
     """
     from scipy.optimize import nnls
 
@@ -105,39 +102,34 @@ def rotor_inertias(model: BodyModel, rotors) -> dict[str, float]:
     unknown = sorted(set(rotors) - names)
     if unknown:
         raise ValueError(f"rotors: no link named {unknown[0]!r}")
-    hinges, turns_with = [], []  # the rotor hinges, and for each the hinges its rotor turns with
-    for link in model.links:
-        if link.name not in rotors:
-            continue
-        chain = []
-        j = link.parent
-        while j >= 0:
-            chain += model.links[j].hinges
-            j = model.links[j].parent
-        for k, h in enumerate(link.hinges):
-            hinges.append(h)
-            turns_with.append([h, *link.hinges[:k], *chain])
-    if not hinges:
+    links = [l for l in model.links if l.name in rotors and l.hinges]
+    if not links:
         return {}
-    row = {h.name: n for n, h in enumerate(hinges)}
-    a = np.zeros((len(hinges), len(hinges)))  # a[i, j]: hinge i's diagonal entry per unit of rotor j
-    for j, (h, ups) in enumerate(zip(hinges, turns_with)):
-        for u in ups:
-            i = row.get(u.name)
-            if i is not None:
-                a[i, j] = 1.0
+    hinges = [h for l in links for h in l.hinges]
+    row = {h.name: i for i, h in enumerate(hinges)}
+    a = np.zeros((len(hinges), len(links)))  # a[i, j]: hinge i's diagonal entry per unit of link j's rotor
+    for j, link in enumerate(links):
+        k = model.links.index(link)
+        while k >= 0:
+            for h in model.links[k].hinges:
+                if h.name in row:
+                    a[row[h.name], j] = 1.0
+            k = model.links[k].parent
     sizes, _ = nnls(a, np.array([h.armature for h in hinges]))
     sizes[sizes < 1e-9 * max(float(sizes.max()), 1e-300)] = 0.0  # (the solver's round-off, not rotors)
-    return {h.name: float(r) for h, r in zip(hinges, sizes)}
+    return {l.hinges[-1].name: float(r) for l, r in zip(links, sizes)}
 
 
-def build_urdf(model: BodyModel, *, damping: bool = False, rotors=frozenset()) -> str:
+def build_urdf(model: BodyModel, *, damping: bool = False, rotors: dict | None = None) -> str:
     """Return the URDF XML of ``model`` (the body only; no floor).
 
     Joint damping is written as 0 unless ``damping``: PyBullet applies URDF joint
     damping explicitly, and with the light hands and dummy links the body then
     blows up at a 500 Hz step (measured for damping 0.5 and 2 N m s/rad), so the
     PyBullet body is undamped and trackers damp it through their PD gains.
+
+    ``rotors`` (hinge name -> inertia, :func:`rotor_inertias`) adds rotors in place of the armature
+    (see the module docstring).
     """
     inertials = model.inertials()
     rgba = fmt(model.rgba)
@@ -155,13 +147,13 @@ def build_urdf(model: BodyModel, *, damping: bool = False, rotors=frozenset()) -
             out.append(f'    <visual>{origin}<geometry>{geom}</geometry><material name="skin"/></visual>')
         out.append("  </link>")
 
-    def dummy_xml(name: str, rotor: float) -> None:
-        m = np.full(3, DUMMY_INERTIA + rotor)
+    def dummy_xml(name: str) -> None:
+        d = fmt(DUMMY_INERTIA)
         out.append(f'  <link name={quoteattr(name)}><inertial><origin xyz="0 0 0" rpy="0 0 0"/>'
-                   f'<mass value="{fmt(DUMMY_MASS)}"/><inertia ixx="{fmt(m[0])}" ixy="0" ixz="0" iyy="{fmt(m[1])}" '
-                   f'iyz="0" izz="{fmt(m[2])}"/></inertial></link>')
+                   f'<mass value="{fmt(DUMMY_MASS)}"/><inertia ixx="{d}" ixy="0" ixz="0" iyy="{d}" iyz="0" '
+                   f'izz="{d}"/></inertial></link>')
 
-    sizes = rotor_inertias(model, rotors)
+    rotors = rotors or {}
 
     for i in model.dfs_order():
         link = model.links[i]
@@ -169,13 +161,10 @@ def build_urdf(model: BodyModel, *, damping: bool = False, rotors=frozenset()) -
         # the dummy links' mass comes out of the link's own, so the totals match the MJCF exactly
         n_dummy = max(len(link.hinges) - 1, 0)
         scale = (mass - n_dummy * DUMMY_MASS) / mass
-        moments = moments * scale
-        rotor = [sizes.get(h.name, 0.0) for h in link.hinges]
-        if rotor:
-            # the last hinge's rotor turns with the link itself: the same about every axis, it adds
-            # to the principal moments (and, massless, about the centre of mass as about any point)
-            moments = moments + rotor[-1]
-        link_xml(link.name, mass * scale, com, moments, axes, link.geoms)
+        # a rotor (the same about every axis) adds to the principal moments, and, massless, about the
+        # centre of mass as about any point
+        rotor = sum(rotors.get(h.name, 0.0) for h in link.hinges)
+        link_xml(link.name, mass * scale, com, moments * scale + rotor, axes, link.geoms)
         if link.parent < 0:
             continue
         parent = model.links[link.parent].name
@@ -187,7 +176,7 @@ def build_urdf(model: BodyModel, *, damping: bool = False, rotors=frozenset()) -
         prev = parent
         for k, (h, child) in enumerate(zip(link.hinges, chain)):
             if child != link.name:
-                dummy_xml(child, rotor[k])
+                dummy_xml(child)
             xyz = fmt(link.pos) if k == 0 else "0 0 0"
             out.append(f'  <joint name={quoteattr(h.name)} type="revolute"><parent link={quoteattr(prev)}/>'
                        f'<child link={quoteattr(child)}/><origin xyz="{xyz}" rpy="0 0 0"/>'
@@ -220,7 +209,7 @@ class PyBulletLayout:
 
 def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *, floor: bool = True,
                        configure_world: bool = True, self_collision: bool = True,
-                       rotors=frozenset()) -> tuple[int, PyBulletLayout]:
+                       rotors: dict | None = None) -> tuple[int, PyBulletLayout]:
     """Load ``model`` into PyBullet client ``client``; returns ``(body id, layout)``.
 
     The body starts in the rest pose at ``model.root_height``. Default velocity

@@ -315,8 +315,9 @@ class SMPLEmbodiment(PyBulletAccess):
         self.sole_points = sole_points(skel)
         from ._urdf_builder import rotor_inertias
 
-        #: links whose hinges get rotors in PyBullet (:attr:`SMPLParams.pybullet_rotors`), and the
-        #: rotors' inertias per hinge name (kg m^2, the same about every axis; see ``_urdf_builder``)
+        #: links that get rotors in PyBullet (:attr:`SMPLParams.pybullet_rotors`), and the rotors'
+        #: inertias by the name of their link's last hinge (kg m^2, the same about every axis; see
+        #: ``_urdf_builder``)
         self.pybullet_rotor_links = p.rotor_links(skel.joint_names)
         self.pybullet_rotor_inertias = rotor_inertias(self.model, self.pybullet_rotor_links)
         self._pb_layouts: dict[tuple[int, int], object] = {}
@@ -336,7 +337,7 @@ class SMPLEmbodiment(PyBulletAccess):
         """The URDF XML that :meth:`load_pybullet` loads (body only)."""
         from ._urdf_builder import build_urdf
 
-        return build_urdf(self.model, rotors=self.pybullet_rotor_links)
+        return build_urdf(self.model, rotors=self.pybullet_rotor_inertias)
 
     def mujoco_model(self):
         """A fresh ``mujoco.MjModel`` compiled from :meth:`mjcf`."""
@@ -364,7 +365,7 @@ class SMPLEmbodiment(PyBulletAccess):
         from ._urdf_builder import load_into_pybullet
 
         body, layout = load_into_pybullet(client, self.model, list(self.joint_names), floor=floor,
-                                          configure_world=configure_world, rotors=self.pybullet_rotor_links)
+                                          configure_world=configure_world, rotors=self.pybullet_rotor_inertias)
         self._pb_layouts[(client, body)] = layout
         return body
 

@@ -895,10 +895,15 @@ class MujocoWBC:
         return _take(self._spare_controllers, model)
 
     def _model(self, embodiment):
+        """``(model, kp, kd)`` of ``embodiment`` (:meth:`_build_model`, made once per embodiment and kept)."""
         key = id(embodiment)
         if key not in self._models:
-            self._models[key] = (embodiment,) + prepare_model(embodiment, self.params)
+            self._models[key] = (embodiment,) + self._build_model(embodiment)
         return self._models[key][1:]
+
+    def _build_model(self, embodiment):
+        """The controller's (and here the plant's) model of ``embodiment``: :func:`prepare_model`."""
+        return prepare_model(embodiment, self.params)
 
     def track(self, reference, embodiment, *, condition=None, seed: int = 0):
         """Track ``reference`` on ``embodiment``; never raises for a bad motion (see the Tracker protocol)."""

@@ -128,31 +128,20 @@ class PyBulletWBC(MujocoWBC):
     def __init__(self, params: WBCParams | None = None, name: str = "pybullet-wbc"):
         super().__init__(params or PyBulletWBCParams(), name)
         self._rollout_models: dict[int, tuple] = {}
-        self._synced: dict[int, object] = {}  # id(model) -> the models made PyBullet's body
         p = self.params
         if p.control_hz < MIN_CONTROL_HZ:
             rate = MIN_CONTROL_HZ if p.physics_hz % MIN_CONTROL_HZ == 0 else p.physics_hz
             self.params = replace(p, control_hz=rate)
 
-    def _model(self, embodiment):
-        model, kp, kd = super()._model(embodiment)  # (made once per embodiment and kept: change it once)
-        if id(model) in self._synced:
-            return model, kp, kd
-        self._synced[id(model)] = model
+    def _build_model(self, embodiment):
+        model, kp, kd = super()._build_model(embodiment)
         # the controller's dynamics must be PyBullet's: its URDF bodies have no armature, joint
-        # damping or friction loss, but may have rotors in the armature's place
+        # damping or friction loss, but may have rotors in the armature's place; a rotor turns with
+        # the link of its hinge, so it is that link's inertia (the same about every axis: it adds to
+        # the principal moments), which makes the two bodies' inertia agree
         model.dof_armature[:] = 0.0
         for hinge, inertia in getattr(embodiment, "pybullet_rotor_inertias", {}).items():
-            j = model.joint(hinge).id
-            b = int(model.jnt_bodyid[j])
-            if j == model.body_jntadr[b] + model.body_jntnum[b] - 1:
-                # a link's last hinge: its rotor turns with the link, so it is the link's inertia
-                # (the same about every axis: it adds to the principal moments); exact
-                model.body_inertia[b] += inertia
-            else:
-                # on PyBullet's dummy link after the hinge, which MuJoCo does not have: as an armature
-                # (then only the hinge's own inertia matches, not the hinges above it)
-                model.dof_armature[model.jnt_dofadr[j]] += inertia
+            model.body_inertia[model.jnt_bodyid[model.joint(hinge).id]] += inertia
         model.dof_damping[:] = 0.0
         model.dof_frictionloss[:] = 0.0
         return model, kp, kd
