@@ -773,8 +773,9 @@ class _Lookahead:
         total = 0.0
         limit = 0.8 * self.p.max_error
         stop = bound * self.steps * (1.0 + 1e-9)  # a margin over rounding: never prunes the best plan
-        for s in range(self.steps):
-            t = t0 + s * self.interval
+        n0 = int(round(t0 / self.interval))  # times as the main loop computes them (step * interval), so
+        for s in range(self.steps):          # that a frame index rounded at a half frame is the plant's
+            t = (n0 + s) * self.interval
             f = int(round(t * ep.motion.fps))
             if f >= ep.motion.n_frames:
                 self.last_steps = steps
