@@ -118,3 +118,61 @@ def test_the_rollout_model_is_a_copy_at_the_rollout_rate(smpl, walk):
     assert r.info["lookahead_physics_hz"] == 360 and r.info["physics_hz"] == 480
     full = _track({**params, "lookahead_physics_hz": 0}, walk.slice(0, 10), smpl)
     assert full.info["lookahead_physics_hz"] == 480
+
+
+def test_a_kept_plans_rollout_is_continued_not_redone(smpl):
+    """While the kept plan's rollout predicted the body's present state, the next replanning continues
+    that rollout by the steps since (the rest of it is the same), not a new one: the same plans
+    and motion as rolling out anew, for a fraction of the simulated steps."""
+    from physmodpo_core.data.dataset import load_default
+
+    bow = next(m for m in load_default("test") if m.meta.get("content") == "bow").slice(0, 45)
+    base = {"lookahead_samples": 4, "lookahead_horizon": 0.4}
+    fresh = _track({**base, "lookahead_continue": 0.0}, bow, smpl)
+    kept = _track(base, bow, smpl)
+    assert fresh.success and kept.success
+    np.testing.assert_array_equal(kept.motion.root_pos, fresh.motion.root_pos)
+    assert kept.info["lookahead_rollouts"] == fresh.info["lookahead_rollouts"]
+    assert fresh.info["lookahead_continued"] == 0 and kept.info["lookahead_continued"] > 0
+    assert kept.info["lookahead_steps"] < 0.3 * fresh.info["lookahead_steps"]
+
+
+def test_a_continued_rollout_costs_what_a_new_one_would(smpl, walk, monkeypatch):
+    """Every continued rollout gives, step by step, the costs a new rollout from the body's state gives
+    (rollout times are counted in control steps as the main loop counts them: a frame index rounded
+    at a half frame would otherwise differ), also on a walk where plans are sampled and shifted."""
+    import mujoco
+
+    from physmodpo_plugins.trackers import mujoco_wbc
+
+    checked = []
+    continued = mujoco_wbc._Lookahead._continued
+
+    def both(self, data, t, plan):
+        cost = continued(self, data, t, plan)
+        if cost is not None:
+            kept = (self.last_steps, self.last_states, self.last_end, self.scratch, self.rollout_steps)
+            self.scratch = mujoco.MjData(self.model)
+            again = self.cost(data, t, plan)
+            checked.append((cost, again, list(kept[0]), list(self.last_steps)))
+            self.last_steps, self.last_states, self.last_end, self.scratch, self.rollout_steps = kept
+        return cost
+
+    monkeypatch.setattr(mujoco_wbc._Lookahead, "_continued", both)
+    r = _track({"lookahead_samples": 4, "lookahead_horizon": 0.4}, walk.slice(0, 40), smpl)
+    assert r.info["lookahead_continued"] == len(checked) > 5
+    assert r.info["lookahead_rollouts"] > r.info["control_steps"] / 3 + 5  # some replannings sampled
+    for cost, again, steps, new_steps in checked:
+        assert cost == again and steps == new_steps
+
+
+def test_rollouts_are_continued_only_where_they_predicted_the_body(smpl, walk):
+    """Rollouts at another physics rate than the plant's do not predict its state to the tolerance, so
+    each replanning rolls out anew; a negative tolerance is refused."""
+    r = _track({"lookahead_samples": 2, "lookahead_horizon": 0.2, "lookahead_physics_hz": 360}, walk.slice(0, 20), smpl)
+    assert r.info["lookahead_continued"] == 0 and r.info["lookahead_rollouts"] > 0
+    loose = _track({"lookahead_samples": 2, "lookahead_horizon": 0.2, "lookahead_physics_hz": 360,
+                    "lookahead_continue": 1.0}, walk.slice(0, 20), smpl)
+    assert loose.info["lookahead_continued"] > 0
+    with pytest.raises(ValueError, match="lookahead_continue"):
+        WBCParams(lookahead_continue=-1e-3)

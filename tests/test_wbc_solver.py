@@ -354,7 +354,8 @@ def test_a_tracker_reusing_its_simulation_data_tracks_as_a_new_one():
         for r, m in zip(one_after_another, clips):
             alone = reg.create("tracker", "mujoco-wbc", params).track(m, emb)
             assert np.array_equal(r.motion.positions, alone.motion.positions)
-        assert len(shared._spare) == 1 and len(next(iter(shared._spare.values()))[1]) == (2 if params else 1)
+        # the plant's, and with lookahead the rollouts' scratch and the kept rollout's end state
+        assert len(shared._spare) == 1 and len(next(iter(shared._spare.values()))[1]) == (3 if params else 1)
         (kept,) = next(iter(shared._spare_controllers.values()))[1]  # and its controller, warm starts forgotten
         assert kept._warm
         from physmodpo_plugins.trackers.mujoco_wbc import _Episode

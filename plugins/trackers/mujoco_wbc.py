@@ -94,6 +94,7 @@ class WBCParams:
     # at seeds 0 to 2 against 40 at each, its runs less often; 240 Hz lost SMPL a run and both
     # dashes at seed 1, 120 Hz two runs and a dash at seed 0)
     lookahead_physics_hz: int = 0  #: ... the rollouts' physics rate, Hz, as a whole number of steps per control step, at most physics_hz (0 = physics_hz)
+    lookahead_continue: float = 1e-6  #: ... the kept plan's rollout is continued, not rolled out anew, while the state it predicted matches the body's to this (m and rad, velocities times the control interval; 0 = off)
     pb_motor_share: float = 0.05  #: PyBullet: share of each torque limit for a velocity motor holding the predicted joint velocity between control steps (0 = torque only)
     pb_solver_iterations: int = 10  #: PyBullet: constraint solver iterations per step
     masked: bool = False  #: follow only the condition's controlled targets
@@ -118,6 +119,8 @@ class WBCParams:
             raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
         if self.lookahead_physics_hz < 0:
             raise ValueError(f"lookahead_physics_hz must be >= 0 (0 = physics_hz), got {self.lookahead_physics_hz}")
+        if not self.lookahead_continue >= 0:
+            raise ValueError(f"lookahead_continue must be >= 0 (0 = off), got {self.lookahead_continue}")
 
     @property
     def rollout_substeps(self) -> int:
@@ -733,7 +736,12 @@ class _Lookahead:
     centre-of-mass targets and the swing-foot targets horizontally (see :meth:`MujocoWBC._control`),
     which is how a body that has drifted from the reference steps and leans to recover instead of
     falling. The plan with the lowest cost (mean body error against the reference over the
-    horizon, and a fall penalty for every step lost) is applied until the next replanning. The
+    horizon, and a fall penalty for every step lost) is applied until the next replanning. Where
+    the first candidate is the plan the body followed since the last replanning (no shift: a
+    decayed zero) and that plan's rollout predicted the body's present state (to
+    ``lookahead_continue``; exactly, where the rollouts step the plant's own model), its rollout
+    is continued by the steps since rather than redone: the same costs for a fraction of the
+    steps (a standing clip that never needs a shift tracks about 10 times faster). The
     rollouts use the MuJoCo model whatever the plant (for PyBullet, model-predictive control with
     a model of the plant), and only joint torques ever act on the body. Deterministic for a given
     seed.
@@ -752,9 +760,15 @@ class _Lookahead:
         self.rng = np.random.default_rng(seed)
         self.interval = 1.0 / p.control_hz
         self.steps = max(int(round(p.lookahead_horizon * p.control_hz)), 1)
-        self.rollouts, self.seconds, self.reused, self.pruned_steps = 0, 0.0, 0, 0
+        self.every = max(int(round(p.lookahead_every * p.control_hz)), 1)  # control steps between replannings
+        self.rollouts, self.seconds, self.reused, self.pruned_steps, self.continued = 0, 0.0, 0, 0, 0
+        self.rollout_steps = 0  # control steps simulated in rollouts
         self.kept = None  # (time, plan, per-step costs) of the rollout that chose the plan in use
         self.last_steps: list[float] = []
+        self.last_states: dict = {}  # step -> (qpos, qvel) the last rollout predicted at the replanning times
+        self.last_end = "horizon"
+        self.kept_states, self.kept_end = {}, "fall"  # the same of the kept plan's rollout
+        self.tail = tracker._data(model) if p.lookahead_continue > 0 else None  # ... and its state at its end
 
     def cost(self, data, t0: float, shift: np.ndarray, bound: float = np.inf) -> float:
         """Mean body error over the horizon (per control step; in masked mode the controlled targets'
@@ -767,37 +781,80 @@ class _Lookahead:
         """
         import mujoco
 
-        ep, d = self.ep, self.scratch
-        mujoco.mj_copyData(d, self.model, data)
-        steps = []
-        total = 0.0
+        mujoco.mj_copyData(self.scratch, self.model, data)
+        return self._roll(self.scratch, t0, 0, [], shift, bound)
+
+    def _roll(self, d, t0: float, s0: int, steps: list, shift: np.ndarray, bound: float = np.inf) -> float:
+        """Rolls ``d`` (the state at step ``s0`` of a rollout that starts at ``t0``, ``steps`` its costs
+        so far) out to the horizon under ``shift``; see :meth:`cost`. Keeps in :attr:`last_states`
+        the states the rollout predicts for the next replanning times, and in :attr:`last_end` how
+        it ended: "horizon" (``d`` is then the state at its end), "clip" or "fall"."""
+        ep = self.ep
         limit = 0.8 * self.p.max_error
         stop = bound * self.steps * (1.0 + 1e-9)  # a margin over rounding: never prunes the best plan
+        total = float(sum(steps))
+        states = self.last_states = {s: v for s, v in self.last_states.items() if s < s0} if s0 else {}
+        self.last_end = "horizon"
         n0 = int(round(t0 / self.interval))  # times as the main loop computes them (step * interval), so
-        for s in range(self.steps):          # that a frame index rounded at a half frame is the plant's
+        for s in range(s0, self.steps):      # that a frame index rounded at a half frame is the same
             t = (n0 + s) * self.interval
             f = int(round(t * ep.motion.fps))
             if f >= ep.motion.n_frames:
-                self.last_steps = steps
+                self.last_steps, self.last_end = steps, "clip"
                 return sum(steps) / max(s, 1)
+            if s and s % self.every == 0:
+                states[s] = (d.qpos.copy(), d.qvel.copy())
             # (also at s = 0: the copied state may come from another model, PyBullet's synchronised view)
             self.plant.begin(d)
             err = ep.body_error(d, f)
             if not np.isfinite(err) or (err > limit and not self.p.masked) or d.xmat[1, 8] < 0.5:
                 steps += [1.0] * (self.steps - s)  # diverged, lost or tipped over
+                self.last_end = "fall"
                 break
             # masked mode: the controlled targets are what is tracked; the posture only loosely
             c = ep.control_error(d, t) + 0.1 * err if self.p.masked else err
             steps.append(c)
             total += c
             if total > stop:  # the final cost (total / steps, or / fewer steps at the clip's end) > bound
-                self.last_steps = steps
+                self.last_steps, self.last_end = steps, "pruned"
                 self.pruned_steps += self.steps - s - 1
                 return np.inf
             tau, qacc, _ = self.tr._control(ep, d, t, shift)
             self.plant.advance(d, ep, tau, qacc, self.n_sub)
+            self.rollout_steps += 1
         self.last_steps = steps
         return sum(steps) / self.steps
+
+    def _continued(self, data, t: float, plan: np.ndarray) -> float | None:
+        """The cost of ``plan`` from the state ``data`` at ``t``, from the kept rollout where that rollout
+        ran ``plan`` from an earlier replanning and predicted this state to within
+        ``lookahead_continue``: only the steps past its end are simulated. None where it cannot be."""
+        tol = self.p.lookahead_continue
+        if tol <= 0 or self.kept is None or self.kept_end not in ("horizon", "clip"):
+            return None
+        t_plan, kept_plan, steps = self.kept
+        k = int(round((t - t_plan) / self.interval))
+        state = self.kept_states.get(k)
+        if state is None or not np.array_equal(kept_plan, plan):
+            return None
+        q, v = state
+        if np.max(np.abs(data.qpos - q)) > tol or np.max(np.abs(data.qvel - v)) * self.interval > tol:
+            return None
+        self.continued += 1
+        self.last_states = {s - k: x for s, x in self.kept_states.items() if s > k}
+        if self.kept_end == "clip":
+            self.last_steps, self.last_end = list(steps[k:]), "clip"
+            return sum(self.last_steps) / max(len(self.last_steps), 1)
+        # the kept rollout's end state is where this one's last k steps start
+        return self._roll(self.tail, t, self.steps - k, list(steps[k:]), plan)
+
+    def _keep_end(self) -> None:
+        """The last rollout is the best so far: keep its predicted states and its end state."""
+        import mujoco
+
+        self.kept_states, self.kept_end = self.last_states, self.last_end
+        if self.last_end == "horizon" and self.p.lookahead_continue > 0:
+            mujoco.mj_copyData(self.tail, self.model, self.scratch)
 
     def _still_good(self, t: float, previous: np.ndarray) -> bool:
         """Whether the rollout that chose ``previous`` still predicts it to stay within tolerance for at
@@ -820,19 +877,26 @@ class _Lookahead:
         t0 = time.perf_counter()
         n = self.p.lookahead_samples
         cands = [0.8 * previous, np.zeros(4)][:n]
-        costs = [self.cost(data, t, cands[0])]
-        steps = [self.last_steps]
+        cost = self._continued(data, t, cands[0])
+        if cost is None:
+            cost = self.cost(data, t, cands[0])
+        else:  # the continued rollout's end state is in the tail: make it the scratch, which _keep_end keeps
+            self.scratch, self.tail = self.tail, self.scratch
+        costs, steps, best = [cost], [self.last_steps], 0
+        self._keep_end()
         if costs[0] >= self.p.lookahead_tolerance:
             while len(cands) < n:
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
             for c in cands[1:]:
                 costs.append(self.cost(data, t, c, bound=min(costs)))
                 steps.append(self.last_steps)
+                if costs[-1] < costs[best]:
+                    best = len(costs) - 1
+                    self._keep_end()
         else:
             cands = cands[:1]
         self.rollouts += len(cands)
         self.seconds += time.perf_counter() - t0
-        best = int(np.argmin(costs))
         self.kept = (t, cands[best], steps[best])
         return cands[best]
 
@@ -961,7 +1025,6 @@ class MujocoWBC:
             plant.reset(data, q0, v0)
             n_sub = self.params.physics_hz // self.params.control_hz
             interval = 1.0 / self.params.control_hz
-            plan_every = max(int(round(self.params.lookahead_every * self.params.control_hz)), 1)
             n_frames = reference.n_frames
             duration = (n_frames - 1) / reference.fps
             frames_q = []
@@ -985,7 +1048,7 @@ class MujocoWBC:
                         break
                 if t > duration + 1e-9:
                     break
-                if planner is not None and step % plan_every == 0:
+                if planner is not None and step % planner.every == 0:
                     shift = planner.plan(data, t, shift)
                 s0 = time.perf_counter()
                 tau, qacc, cinfo = self._control(ep, data, t, shift)
@@ -998,15 +1061,15 @@ class MujocoWBC:
             # kept for the next track (reset when taken: whatever state this one left them in)
             self._release(model, data)
             if planner is not None:
-                self._release(planner.model, planner.scratch)
+                self._release(planner.model, *[d for d in (planner.scratch, planner.tail) if d is not None])
             _keep(self._spare_controllers, model, ep.ctrl)
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "physics_seconds": plant.physics_seconds, "control_steps": step,
                      "reference_limit_clipped": ep.ref.limit_clipped})
         if planner is not None:
             info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds,
-                         "lookahead_pruned_steps": planner.pruned_steps,
-                         "lookahead_reused": planner.reused,
+                         "lookahead_pruned_steps": planner.pruned_steps, "lookahead_steps": planner.rollout_steps,
+                         "lookahead_reused": planner.reused, "lookahead_continued": planner.continued,
                          "lookahead_physics_hz": planner.n_sub * self.params.control_hz})
         return assemble_result(embodiment, reference, frames_q, diag, ep.monitor, info, condition=condition)
 
