@@ -788,7 +788,7 @@ class _Lookahead:
         """Rolls ``d`` (the state at step ``s0`` of a rollout that starts at ``t0``, ``steps`` its costs
         so far) out to the horizon under ``shift``; see :meth:`cost`. Keeps in :attr:`last_states`
         the states the rollout predicts for the next replanning times, and in :attr:`last_end` how
-        it ended: "horizon" (``d`` is then the state at its end), "clip" or "fall"."""
+        it ended: "horizon" (``d`` is then the state at its end), "clip", "fall" or "pruned"."""
         ep = self.ep
         limit = 0.8 * self.p.max_error
         stop = bound * self.steps * (1.0 + 1e-9)  # a margin over rounding: never prunes the best plan
@@ -848,12 +848,13 @@ class _Lookahead:
         # the kept rollout's end state is where this one's last k steps start
         return self._roll(self.tail, t, self.steps - k, list(steps[k:]), plan)
 
-    def _keep_end(self) -> None:
-        """The last rollout is the best so far: keep its predicted states and its end state."""
+    def _keep_end(self, in_tail: bool = False) -> None:
+        """The last rollout is the best so far: keep its predicted states and its end state (copied from
+        the scratch into the tail unless it is there already)."""
         import mujoco
 
         self.kept_states, self.kept_end = self.last_states, self.last_end
-        if self.last_end == "horizon" and self.p.lookahead_continue > 0:
+        if self.last_end == "horizon" and self.p.lookahead_continue > 0 and not in_tail:
             mujoco.mj_copyData(self.tail, self.model, self.scratch)
 
     def _still_good(self, t: float, previous: np.ndarray) -> bool:
@@ -878,12 +879,11 @@ class _Lookahead:
         n = self.p.lookahead_samples
         cands = [0.8 * previous, np.zeros(4)][:n]
         cost = self._continued(data, t, cands[0])
-        if cost is None:
+        continued = cost is not None
+        if not continued:
             cost = self.cost(data, t, cands[0])
-        else:  # the continued rollout's end state is in the tail: make it the scratch, which _keep_end keeps
-            self.scratch, self.tail = self.tail, self.scratch
         costs, steps, best = [cost], [self.last_steps], 0
-        self._keep_end()
+        self._keep_end(in_tail=continued)  # (a continued rollout ran in the tail: its end state is there)
         if costs[0] >= self.p.lookahead_tolerance:
             while len(cands) < n:
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
