@@ -61,3 +61,14 @@ def test_reference_feasibility_covers_the_deepmimic_clips():
     assert set(rows) == {"deepmimic-walk", "ALL"}
     clips, infeasible, moment = rows["deepmimic-walk"]
     assert int(clips) == 1 and 0.0 < float(infeasible) < 1.0 and float(moment) > 0
+
+
+def test_lookahead_continuation_prints_identical_motions_and_the_steps_saved():
+    r = _run("lookahead_continuation.py", "--only", "bow", "--seconds", "1", "--set", "lookahead_horizon=0.4")
+    assert r.returncode == 0, r.stderr[-2000:]
+    row = next(line for line in r.stdout.splitlines() if line.startswith("ALL"))
+    clips, identical, held, steps_new, steps_cont, ratio = row.split()[1:7]
+    assert int(clips) == int(identical) == int(held) == 2
+    assert int(steps_cont) < int(steps_new) and float(ratio) > 2
+    bad = _run("lookahead_continuation.py", "--set", "lookahead_continue=1")
+    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
