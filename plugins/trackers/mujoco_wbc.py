@@ -92,7 +92,8 @@ class WBCParams:
     # (with 8 samples, on the 44 test clips: at 360 Hz SMPL holds what it holds at the plant's 480 Hz,
     # 43 and 42 clips at seeds 0 and 1, in two thirds of the time, but the G1 holds 41, 38 and 39
     # at seeds 0 to 2 against 40 at each, its runs less often; 240 Hz lost SMPL a run and both
-    # dashes at seed 1, 120 Hz two runs and a dash at seed 0)
+    # dashes at seed 1, 120 Hz two runs and a dash at seed 0. That was before continued rollouts,
+    # which need the plant's rate: with them 480 Hz is the faster, 151 s against 179 s at 360)
     lookahead_physics_hz: int = 0  #: ... the rollouts' physics rate, Hz, as a whole number of steps per control step, at most physics_hz (0 = physics_hz)
     lookahead_continue: float = 1e-6  #: ... the kept plan's rollout is continued, not rolled out anew, while the state it predicted matches the body's to this (m and rad, velocities times the control interval; 0 = off)
     pb_motor_share: float = 0.05  #: PyBullet: share of each torque limit for a velocity motor holding the predicted joint velocity between control steps (0 = torque only)
