@@ -764,12 +764,13 @@ class _Lookahead:
         self.every = max(int(round(p.lookahead_every * p.control_hz)), 1)  # control steps between replannings
         self.rollouts, self.seconds, self.reused, self.pruned_steps, self.continued = 0, 0.0, 0, 0, 0
         self.rollout_steps = 0  # control steps simulated in rollouts
-        self.kept = None  # (time, plan, per-step costs) of the rollout that chose the plan in use
+        # (time, plan, per-step costs, predicted states, end) of the rollout that chose the plan in use
+        # (see _roll), and in the tail that rollout's state at its end
+        self.kept = None
         self.last_steps: list[float] = []
         self.last_states: dict = {}  # step -> (qpos, qvel) the last rollout predicted at the replanning times
         self.last_end = "horizon"
-        self.kept_states, self.kept_end = {}, "fall"  # the same of the kept plan's rollout
-        self.tail = tracker._data(model) if p.lookahead_continue > 0 else None  # ... and its state at its end
+        self.tail = tracker._data(model) if p.lookahead_continue > 0 else None
 
     def cost(self, data, t0: float, shift: np.ndarray, bound: float = np.inf) -> float:
         """Mean body error over the horizon (per control step; in masked mode the controlled targets'
@@ -783,19 +784,20 @@ class _Lookahead:
         import mujoco
 
         mujoco.mj_copyData(self.scratch, self.model, data)
-        return self._roll(self.scratch, t0, 0, [], shift, bound)
+        return self._roll(self.scratch, t0, 0, [], {}, shift, bound)
 
-    def _roll(self, d, t0: float, s0: int, steps: list, shift: np.ndarray, bound: float = np.inf) -> float:
-        """Rolls ``d`` (the state at step ``s0`` of a rollout that starts at ``t0``, ``steps`` its costs
-        so far) out to the horizon under ``shift``; see :meth:`cost`. Keeps in :attr:`last_states`
-        the states the rollout predicts for the next replanning times, and in :attr:`last_end` how
-        it ended: "horizon" (``d`` is then the state at its end), "clip", "fall" or "pruned"."""
+    def _roll(self, d, t0: float, s0: int, steps: list, states: dict, shift: np.ndarray,
+              bound: float = np.inf) -> float:
+        """Rolls ``d`` (the state at step ``s0`` of a rollout that starts at ``t0``; ``steps`` its costs
+        so far, ``states`` the states it predicted so far) out to the horizon under ``shift``; see
+        :meth:`cost`. Leaves in :attr:`last_states` the states the rollout predicts for the next
+        replanning times (``states`` with this part's added), and in :attr:`last_end` how it ended:
+        "horizon" (``d`` is then the state at its end), "clip", "fall" or "pruned"."""
         ep = self.ep
         limit = 0.8 * self.p.max_error
         stop = bound * self.steps * (1.0 + 1e-9)  # a margin over rounding: never prunes the best plan
         total = float(sum(steps))
-        states = self.last_states = {s: v for s, v in self.last_states.items() if s < s0} if s0 else {}
-        self.last_end = "horizon"
+        self.last_states, self.last_end = states, "horizon"
         n0 = int(round(t0 / self.interval))  # times as the main loop computes them (step * interval), so
         for s in range(s0, self.steps):      # that a frame index rounded at a half frame is the same
             t = (n0 + s) * self.interval
@@ -831,39 +833,40 @@ class _Lookahead:
         ran ``plan`` from an earlier replanning and predicted this state to within
         ``lookahead_continue``: only the steps past its end are simulated. None where it cannot be."""
         tol = self.p.lookahead_continue
-        if tol <= 0 or self.kept is None or self.kept_end not in ("horizon", "clip"):
+        if tol <= 0 or self.kept is None:
             return None
-        t_plan, kept_plan, steps = self.kept
+        t_plan, kept_plan, steps, kept_states, end = self.kept
         k = int(round((t - t_plan) / self.interval))
-        state = self.kept_states.get(k)
-        if state is None or not np.array_equal(kept_plan, plan):
+        state = kept_states.get(k)
+        if end not in ("horizon", "clip") or state is None or not np.array_equal(kept_plan, plan):
             return None
         q, v = state
         if np.max(np.abs(data.qpos - q)) > tol or np.max(np.abs(data.qvel - v)) * self.interval > tol:
             return None
         self.continued += 1
-        self.last_states = {s - k: x for s, x in self.kept_states.items() if s > k}
-        if self.kept_end == "clip":
-            self.last_steps, self.last_end = list(steps[k:]), "clip"
+        states = {s - k: x for s, x in kept_states.items() if s > k}
+        if end == "clip":
+            self.last_steps, self.last_states, self.last_end = list(steps[k:]), states, "clip"
             return sum(self.last_steps) / max(len(self.last_steps), 1)
         # the kept rollout's end state is where this one's last k steps start
-        return self._roll(self.tail, t, self.steps - k, list(steps[k:]), plan)
+        return self._roll(self.tail, t, self.steps - k, list(steps[k:]), states, plan)
 
-    def _keep_end(self, in_tail: bool = False) -> None:
-        """The last rollout is the best so far: keep its predicted states and its end state (copied from
-        the scratch into the tail unless it is there already)."""
+    def _outcome(self, in_tail: bool = False) -> tuple:
+        """The last rollout's (per-step costs, predicted states, end), for :attr:`kept`. Call it when that
+        rollout is the best so far: its end state is then copied from the scratch into the tail
+        (unless it ran there)."""
         import mujoco
 
-        self.kept_states, self.kept_end = self.last_states, self.last_end
-        if self.last_end == "horizon" and self.p.lookahead_continue > 0 and not in_tail:
+        if self.last_end == "horizon" and self.tail is not None and not in_tail:
             mujoco.mj_copyData(self.tail, self.model, self.scratch)
+        return self.last_steps, self.last_states, self.last_end
 
     def _still_good(self, t: float, previous: np.ndarray) -> bool:
         """Whether the rollout that chose ``previous`` still predicts it to stay within tolerance for at
         least ``lookahead_reuse`` seconds (or to the clip's end): then no new rollout is needed."""
         if self.p.lookahead_reuse <= 0 or self.kept is None:
             return False
-        t_plan, plan, steps = self.kept
+        t_plan, plan, steps = self.kept[:3]
         if not np.array_equal(plan, previous):
             return False
         k = int(round((t - t_plan) / self.interval))
@@ -883,22 +886,19 @@ class _Lookahead:
         continued = cost is not None
         if not continued:
             cost = self.cost(data, t, cands[0])
-        costs, steps, best = [cost], [self.last_steps], 0
-        self._keep_end(in_tail=continued)  # (a continued rollout ran in the tail: its end state is there)
+        costs, best, kept = [cost], 0, self._outcome(in_tail=continued)
         if costs[0] >= self.p.lookahead_tolerance:
             while len(cands) < n:
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
             for c in cands[1:]:
                 costs.append(self.cost(data, t, c, bound=min(costs)))
-                steps.append(self.last_steps)
                 if costs[-1] < costs[best]:
-                    best = len(costs) - 1
-                    self._keep_end()
+                    best, kept = len(costs) - 1, self._outcome()
         else:
             cands = cands[:1]
         self.rollouts += len(cands)
         self.seconds += time.perf_counter() - t0
-        self.kept = (t, cands[best], steps[best])
+        self.kept = (t, cands[best], *kept)
         return cands[best]
 
 
