@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
+import multiprocessing as mp
 import os
 import sys
 import time
@@ -23,7 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from quick_eval import ACROBATIC, parse_sets
+from quick_eval import parse_sets, wanted_clips
 
 _STATE: dict = {}
 
@@ -83,25 +85,15 @@ def main(argv=None) -> int:
         raise SystemExit(f"{type(e).__name__}: {e}")
     clips = load_default(args.split)
     only = [s for s in args.only.split(",") if s]
-    idx = [i for i, m in enumerate(clips)
-           if not any(a in str(m.meta.get("content", "")) for a in ACROBATIC)
-           and (not only or any(s in str(m.meta.get("content", "")) for s in only))]
+    idx = wanted_clips(clips, only)
     if not idx:
         raise SystemExit(f"no clip of the {args.split} split matches --only {args.only!r}")
     jobs = [(i, args.embodiment, overrides, args.seconds, args.seed, args.split) for i in idx]
     t0 = time.perf_counter()
-    if args.jobs > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(args.jobs) as pool:
-            rows = []
-            for r in pool.imap_unordered(_work, jobs):
-                rows.append(r)
-                print(f"\r{len(rows)}/{len(jobs)} clips", end="", file=sys.stderr, flush=True)
-    else:
-        rows = []
-        for j in jobs:
-            rows.append(_work(j))
+    rows = []
+    with mp.get_context("fork").Pool(args.jobs) if args.jobs > 1 else contextlib.nullcontext() as pool:
+        for r in (pool.imap_unordered(_work, jobs) if pool is not None else map(_work, jobs)):
+            rows.append(r)
             print(f"\r{len(rows)}/{len(jobs)} clips", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     elapsed = time.perf_counter() - t0

@@ -27,6 +27,17 @@ import numpy as np
 ACROBATIC = ("backflip", "cartwheel", "roll", "getup", "get-up", "crawl", "spinkick", "spin")
 
 
+def wanted(content: str, only=()) -> bool:
+    """Whether a clip of this content label is tracked: not acrobatic, and containing one of the
+    substrings ``only`` where any are given (``--only``)."""
+    return not any(a in content for a in ACROBATIC) and (not only or any(s in content for s in only))
+
+
+def wanted_clips(clips, only=()) -> list[int]:
+    """The indices of the clips :func:`wanted` keeps."""
+    return [i for i, m in enumerate(clips) if wanted(str(m.meta.get("content", "")), only)]
+
+
 def _parse_value(s: str):
     for cast in (int, float):
         try:
@@ -102,9 +113,7 @@ def main(argv=None) -> int:
     _STATE["split"] = args.split
     clips = load_default(args.split)
     only = [s for s in args.only.split(",") if s]
-    idx = [i for i, m in enumerate(clips)
-           if not any(a in str(m.meta.get("content", "")) for a in ACROBATIC)
-           and (not only or any(s in str(m.meta.get("content", "")) for s in only))]
+    idx = wanted_clips(clips, only)
     emb_params = parse_sets(args.emb_set)
     if emb_params:
         from physmodpo_core import get_registry

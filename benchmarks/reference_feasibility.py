@@ -25,7 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from quick_eval import ACROBATIC  # noqa: E402 (benchmarks/ is on the path when a script there runs)
+from quick_eval import wanted, wanted_clips  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 
 def _clip(source, split: str):
@@ -81,16 +81,12 @@ def main(argv=None) -> int:
 
     clips = load_default(args.split)
     only = [s for s in args.only.split(",") if s]
-
-    def wanted(content: str) -> bool:
-        return not any(a in content for a in ACROBATIC) and (not only or any(s in content for s in only))
-
-    sources: list = [i for i, m in enumerate(clips) if wanted(str(m.meta.get("content", "")))]
+    sources: list = wanted_clips(clips, only)
     if args.deepmimic:
         from physmodpo_core.data.deepmimic import pybullet_motion_files
 
         sources += [str(p) for p in pybullet_motion_files()
-                    if wanted("deepmimic-" + p.stem[len("humanoid3d_"):])]
+                    if wanted("deepmimic-" + p.stem[len("humanoid3d_"):], only)]
     jobs = [(i, args.embodiment, s, args.seconds, args.split) for s in smooths for i in sources]
     if args.jobs > 1:
         import multiprocessing as mp
