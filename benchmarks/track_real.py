@@ -38,11 +38,24 @@ import numpy as np
 from quick_eval import held_mean, wanted  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 
-def _feet(emb) -> list[int]:
+def _feet(emb) -> tuple[list[int], np.ndarray]:
+    """The skeleton joints the skating ratio watches, and how far each stands above the floor when its
+    foot is flat on it (subtracted from its height before the ratio's 5 cm contact test).
+
+    SMPL's toe joints are measured as they are, as the ratio is defined for the human skeleton. A
+    robot's foot body origin is its ankle, 7 cm above the sole on the H1 (3.5 cm on the G1), so
+    measured as it is the H1's feet never counted as near the floor and its ratio read 0 on
+    every clip, the reference's own too; a robot foot is therefore measured at its sole.
+    """
     names = emb.skeleton.joint_names
-    want = ("left_foot", "right_foot") if "left_foot" in names else tuple(
-        n for n in names if any(k in n for k in ("ankle_roll", "ankle")))[:2]
-    return [names.index(n) for n in want if n in names]
+    if "left_foot" in names:
+        return [names.index(n) for n in ("left_foot", "right_foot")], np.zeros(2)
+    soles = getattr(emb, "sole_points", {})  # keyed by the foot bodies
+    want = [n for n in names if n in soles]
+    if len(want) != 2:
+        raise ValueError(f"{emb.name}: expected two feet with sole points, found {want}")
+    depth = np.array([max(0.0, -float(np.min(soles[n][:, 2]))) for n in want])
+    return [names.index(n) for n in want], depth
 
 
 def _clips(split: str, limit: int, deepmimic: bool):
@@ -60,13 +73,21 @@ def _clips(split: str, limit: int, deepmimic: bool):
 
 
 def _row(label, results, feet, fps):
+    """One table row; ``feet`` is :func:`_feet`'s (joints, heights above the floor when flat)."""
     from physmodpo_core.metrics import foot_skating_ratio, jerk
+
+    joints, depth = feet
+
+    def skating(positions):
+        p = np.array(positions, dtype=np.float64)
+        p[:, joints, 2] -= depth
+        return foot_skating_ratio(p, fps, joints)
 
     ok = [r.success for r in results]
     mean_err = [float(np.mean(r.diagnostics["body_pos_error"])) for r in results]
     max_err = [float(np.max(r.diagnostics["body_pos_error"])) for r in results]
-    skate = [foot_skating_ratio(r.motion.positions, fps, feet) for r in results]
-    skate_ref = [foot_skating_ratio(r.reference.positions, fps, feet) for r in results]
+    skate = [skating(r.motion.positions) for r in results]
+    skate_ref = [skating(r.reference.positions) for r in results]
     jerk_t = [jerk(r.motion.positions, fps) for r in results]
     jerk_r = [jerk(r.reference.positions[: r.motion.n_frames], fps) for r in results]
     return (f"{label:<28} {len(results):>5} {np.mean(ok):>8.2f} {100 * np.mean(mean_err):>9.1f} "

@@ -84,3 +84,32 @@ def test_lookahead_continuation_prints_identical_motions_and_the_steps_saved():
     assert int(steps_cont) < int(steps_new) and float(ratio) > 2
     bad = _run("lookahead_continuation.py", "--set", "lookahead_continue=1")
     assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_the_skating_ratio_sees_the_robots_soles():
+    """A robot standing on the floor and gliding forward at 1 m/s skates on every frame pair: its
+    feet are measured at their soles (the H1's ankle origin, 7 cm above its sole, never passed the
+    5 cm contact test and read 0 on every clip), one left and one right."""
+    code = """
+import numpy as np
+from physmodpo_core import get_registry
+from physmodpo_core.metrics import foot_skating_ratio
+from track_real import _feet
+for name in ("unitree-h1", "unitree-g1"):
+    emb = get_registry().create("embodiment", name, {})
+    q = np.repeat(emb.rest_qpos()[None], 31, axis=0)
+    q[:, 0] += np.arange(31) / 30.0
+    p = emb.qpos_to_motion(q, 30.0).positions
+    joints, depth = _feet(emb)
+    names = [emb.skeleton.joint_names[j] for j in joints]
+    lowered = p.copy()
+    lowered[:, joints, 2] -= depth
+    print(name, names[0].startswith("left_"), names[1].startswith("right_"), round(foot_skating_ratio(lowered, 30.0, joints), 2),
+          round(foot_skating_ratio(p, 30.0, joints), 2))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=BENCH, timeout=120,
+                       env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()}
+    assert rows["unitree-h1"] == ["True", "True", "1.0", "0.0"]  # measured at the ankle it never skated
+    assert rows["unitree-g1"][:3] == ["True", "True", "1.0"]
