@@ -106,10 +106,11 @@ def test_a_walking_target_ahead_of_the_foot_but_with_its_zero_moment_point_on_it
     assert np.all(com[T // 2, 0] - static[:, 0] > 0.03)  # the same place held still is pulled back
 
 
-def test_no_support_shift_near_a_flight_phase(h1):
+def test_near_a_flight_phase_the_point_stays_where_it_is(h1):
     """A run's few-frame stances are left alone: within FLIGHT_GUARD_S of a frame with no foot down the
-    target does not move (a shift that changes from stride to stride accelerates it in flight), while
-    the same unholdable target far from any flight is moved back as before."""
+    target's zero-moment point does not move (a shift that changes from stride to stride accelerates
+    it in flight), and the shift there stays small, while the same unholdable target far from any
+    flight is moved back as before."""
     from physmodpo_plugins.embodiments import retarget_ik as rik
 
     T = 90
@@ -122,6 +123,34 @@ def test_no_support_shift_near_a_flight_phase(h1):
     out = rik._supported_com(h1, model, data, com, on, targ, orient, side)
     near = 9 + int(round(rik.FLIGHT_GUARD_S * 30))  # frames 0 to near - 1 are within the guard
     assert near >= 15
-    assert np.allclose(out[: near - 6], com[: near - 6], atol=1e-3)  # (less the smoothing's tail)
+    moved = rik._zero_moment_point(out, 30.0) - rik._zero_moment_point(com, 30.0)
+    assert np.abs(moved[4:near - 6]).max() < 3e-3  # (less the smoothing's reach into the guard)
+    assert np.abs(out - com)[5:9].max() < 5e-3  # in flight
     held = rik._supported_com(h1, model, data, com, np.ones((T, 2), bool), targ, orient, side)
-    assert np.allclose(out[60:], held[60:], atol=1e-6) and np.all(com[60:, 0] - out[60:, 0] > 0.03)
+    assert np.allclose(out[60:], held[60:], atol=1e-3) and np.all(com[60:, 0] - out[60:, 0] > 0.03)
+
+
+def test_a_lateral_sway_is_supported_by_the_dynamics_not_by_a_shift_per_frame(h1):
+    """Single stances on alternate feet 20 cm either side of a target that hardly sways (a human's
+    narrow walk on the H1's wide hips): the target's zero-moment point must go from foot to foot. The
+    shifted target sways less than the feet are apart and gets its point there by accelerating, as
+    the cart-table model says; a shift of the target onto each foot in turn would have swung its
+    point far outside both (by 50 cm and more on the H1's DeepMimic walk)."""
+    from physmodpo_plugins.embodiments import retarget_ik as rik
+
+    T, step = 150, 18  # 0.6 s stances, no double support
+    model = h1.ik_model
+    data = mujoco.MjData(model)
+    targ, orient, side = _feet_targets(h1, T)
+    targ["left_ankle"][:, 1], targ["right_ankle"][:, 1] = 0.2, -0.2
+    on = np.zeros((T, 2), bool)
+    for i, a in enumerate(range(0, T, step)):
+        on[a:a + step, i % 2] = True
+    com = np.c_[np.full(T, 0.03), 0.02 * np.sin(np.pi * np.arange(T) / step), np.full(T, 0.9)]
+    out = rik._supported_com(h1, model, data, com, on, targ, orient, side)
+    zmp = rik._zero_moment_point(out, 30.0)
+    mid = [a + step // 2 for a in range(step, T - step, step)]  # mid-stance frames away from the ends
+    for t in mid:
+        foot_y = 0.2 if on[t, 0] else -0.2
+        assert abs(zmp[t, 1] - foot_y) < 0.05, (t, zmp[t, 1])  # the point is on (the toes of) that foot
+    assert np.abs(out[step:-step, 1]).max() < 0.1  # the target itself sways far less than the feet are apart

@@ -37,7 +37,10 @@ Method (:func:`retarget_to_robot`)
    at their targets, each cut to where its ankle pitch torque carries its share of
    the weight. The H1's 40 N m ankles hold its 51 kg only 8 cm ahead of the ankle
    on one foot (its toes reach 14 cm), so a human's forward lean on a robot's short
-   feet is taken back over them. Near a flight phase (a run) the target is not moved.
+   feet is taken back over them; and a human's narrow walk on the H1's wide hips
+   gets the sway that carries the point from foot to foot. The shift is the
+   cart-table model's (:func:`_cart_table_shift`), solved over the whole clip.
+   Near a flight phase (a run) the point is not moved.
 4. **Ground.** On frames where a foot is in stance the root is shifted
    vertically so the lowest sole point is at z = 0; in between the shift is
    interpolated and never lets a sole below the floor.
@@ -62,7 +65,7 @@ from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
            "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "COM_MARGIN",
-           "ANKLE_TORQUE_SHARE", "COM_SMOOTH_S", "FLIGHT_GUARD_S", "HIP_WIDTH", "human_com"]
+           "ANKLE_TORQUE_SHARE", "ZMP_SMOOTH_FRAMES", "ZMP_EDGE_FRAMES", "CART_SMOOTH", "FLIGHT_GUARD_S", "HIP_WIDTH", "human_com"]
 
 ITERS = 10
 FIRST_ITERS = 60
@@ -75,8 +78,13 @@ COM_MARGIN = 0.02
 #: ... and within the part of each sole where this share of its ankle's pitch torque limit holds the
 #: weight on it (the H1's 40 N m ankles carry its 51 kg only 8 cm ahead of the ankle on one foot)
 ANKLE_TORQUE_SHARE = 0.7
-#: ... moves of the target smoothed over this, s (std)
-COM_SMOOTH_S = 0.1
+#: ... the path smoothed over this many frames (std) before its zero-moment point is taken
+ZMP_SMOOTH_FRAMES = 2.0
+#: ... and not held to the support on this many frames at either end of a clip, where that point depends on the
+#: path's made-up extension (in a test, a path accelerating at its ends had it 16 to 39 cm out there)
+ZMP_EDGE_FRAMES = 3
+#: ... weight of the shift's acceleration (as the point's move it causes) against the point's misses
+CART_SMOOTH = 1e-2
 #: ... and none within this of a flight phase (no foot on the floor), s: a run's point-mass
 #: zero-moment point swings far outside a robot's short feet every stride, and following it moved the
 #: H1's running target back and forth by up to 17 cm, accelerating it in flight (not ballistic)
@@ -411,24 +419,65 @@ def _ankle_pitch(robot, model, data, foot: str) -> tuple[float, np.ndarray]:
     return float("inf"), np.zeros(3)
 
 
-def _zero_moment_point(com: np.ndarray, fps: float, sigma: float = 2.0) -> np.ndarray:
-    """(T, 2) zero-moment point of a point mass on the path ``com`` (T, 3): ``c - z c'' / (g + z'')``.
+def _smoothed_path(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+    """(path, acceleration), both (T, 3): ``com`` smoothed (``sigma`` frames) and its second derivative.
 
-    The path is smoothed (``sigma`` frames) before differentiation and extended at both ends at its
-    end velocities, so a clip cut in mid-stride gets no made-up braking at its ends.
+    The path is extended at both ends at its end velocities before smoothing, so a clip cut in
+    mid-stride gets no made-up braking at its ends.
     """
     from physmodpo_core.tracking import gaussian_smooth
 
-    T = len(com)
-    if T < 3:
-        return com[:, :2].copy()
     r = int(np.ceil(3 * sigma)) + 2
     steps = np.arange(1, r + 1)[:, None]
     ext = np.concatenate([com[0] - (com[1] - com[0]) * steps[::-1], com, com[-1] + (com[-1] - com[-2]) * steps])
     c = gaussian_smooth(ext, sigma)
     acc = (np.gradient(np.gradient(c, axis=0), axis=0) * fps ** 2)[r:-r]
-    c = c[r:-r]
-    return c[:, :2] - c[:, 2:3] * acc[:, :2] / np.maximum(9.81 + acc[:, 2:3], 1.0)
+    return c[r:-r], acc
+
+
+def _zmp_lever(c: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """(T,) ``z / (g + z'')`` of a point-mass path: its zero-moment point is ``c - lever * c''`` (horizontally)."""
+    return c[:, 2] / np.maximum(9.81 + acc[:, 2], 1.0)
+
+
+def _zero_moment_point(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FRAMES) -> np.ndarray:
+    """(T, 2) zero-moment point of a point mass on the path ``com`` (T, 3): ``c - z c'' / (g + z'')``,
+    on the path smoothed by :func:`_smoothed_path`."""
+    if len(com) < 3:
+        return com[:, :2].copy()
+    c, acc = _smoothed_path(com, fps, sigma)
+    return c[:, :2] - _zmp_lever(c, acc)[:, None] * acc[:, :2]
+
+
+def _cart_table_shift(com: np.ndarray, zmp_shift: np.ndarray, weight: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 2) horizontal shift ``d`` of the point-mass path ``com`` (T, 3) that moves its zero-moment
+    point by ``zmp_shift`` (T, 2) on the frames with ``weight`` (T,) 1, in the least-squares sense.
+
+    The cart-table model: a shift ``d`` moves the point by ``d - lever * d''`` (the lever from
+    :func:`_zmp_lever`, ``d''`` by central differences). So the path moves ahead of time and
+    accelerates the other way where the point must go towards a foot, as a walking body does;
+    a shift that followed the wanted move frame by frame would, by its own acceleration, move the
+    point away again (on the H1's lateral sway by more than it moved it). Frames with weight 0
+    (the clip's ends) do not constrain the point; there the shift goes on with as little
+    acceleration as the others allow (:data:`CART_SMOOTH`). One sparse banded solve over the
+    whole clip, both axes.
+    """
+    from scipy.sparse import diags, identity
+    from scipy.sparse.linalg import spsolve
+
+    T = len(com)
+    if T < 3 or not np.any(weight):
+        return np.zeros((T, 2))
+    c, acc = _smoothed_path(com, fps)
+    k = _zmp_lever(c, acc)
+    rows = np.ones(T)
+    rows[[0, -1]] = 0.0  # no second difference on the first and last frames
+    d2 = diags([rows[1:] * fps ** 2, -2 * rows * fps ** 2, rows[:-1] * fps ** 2], [-1, 0, 1], shape=(T, T))
+    kd2 = diags(k) @ d2  # the point's move from the shift's acceleration
+    a = identity(T) - kd2
+    h = a.T @ diags(weight) @ a + CART_SMOOTH * (kd2.T @ kd2) + 1e-9 * identity(T)
+    out = spsolve(h.tocsc(), a.T @ (weight[:, None] * zmp_shift))
+    return np.asarray(out).reshape(T, 2)
 
 
 def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, targ: dict, orient: dict,
@@ -441,17 +490,21 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
     of the weight (:data:`ANKLE_TORQUE_SHARE` of ``n * tau / (m g)`` ahead of and behind the
     ankle with ``n`` feet down), shrunk by :data:`COM_MARGIN`. The target's zero-moment point
     (:func:`_zero_moment_point`) is what must lie in it -- not the centre of mass, which a walk
-    carries ahead of the stance foot -- and where it does not, the centre of mass moves by the
-    amount that takes it there. The moves are smoothed over :data:`COM_SMOOTH_S`, so the target
-    does not jump when a foot lands and the shift hardly changes the point's own acceleration.
-    Within :data:`FLIGHT_GUARD_S` of a frame with no foot down (a run, a jump) nothing moves: there
-    the point-mass model's zero-moment point says little about a stance of a few frames, and a
-    shift that changes from stride to stride would accelerate the centre of mass in flight.
+    carries ahead of the stance foot -- and where it does not, the point is moved onto the
+    support by the path's shift that does so in the cart-table model (:func:`_cart_table_shift`),
+    over the whole clip at once: the path starts to move before the point must, so the target
+    does not jump when a foot lands, and the shift's own acceleration is part of what moves the
+    point. (Shifting the path frame by frame by the point's miss, smoothed over 0.1 s, had swung the
+    H1's point up to 65 cm outside its feet on DeepMimic's walk, where the human's was up to 20 cm
+    off them.)
+    Within :data:`FLIGHT_GUARD_S` of a frame with no foot down (a run, a jump) the point is kept
+    where it is: there the point-mass model's zero-moment point says little about a stance of a
+    few frames, and a shift that changes from stride to stride would accelerate the centre of
+    mass in flight. On the first and last :data:`ZMP_EDGE_FRAMES` frames it is free.
     """
     import mujoco
 
     from physmodpo_core.feet import clamp_to_polygon, clip_polygon, convex_hull
-    from physmodpo_core.tracking import gaussian_smooth
     from physmodpo_core.types import CANONICAL_FPS
 
     mg = robot.total_mass * 9.81
@@ -471,14 +524,19 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
                     poly = anchor[None, :2]
             usable[s, n] = np.c_[poly, np.zeros(len(poly))]
     zmp = _zero_moment_point(com, CANONICAL_FPS)
-    delta = np.zeros_like(com)
+    moved = np.zeros_like(zmp)  # where the zero-moment point has to go, relative to where it is
     flight = ~np.asarray(on_floor, bool).any(axis=1)
     guard = int(round(FLIGHT_GUARD_S * CANONICAL_FPS))
     if flight.any() and guard > 0:
         near = np.convolve(flight.astype(float), np.ones(2 * guard + 1), mode="same") > 0
     else:
         near = flight
-    for t in range(len(com)):
+    # every frame's point stays where it is or moves into the support, except near the clip's ends,
+    # where it depends on the path's made-up extension
+    weight = np.zeros(len(com))
+    edge = ZMP_EDGE_FRAMES
+    weight[edge:len(com) - edge] = 1.0
+    for t in range(edge, len(com) - edge):
         if near[t]:
             continue
         down = [s for k, s in enumerate(("left", "right")) if on_floor[t, k]]
@@ -487,8 +545,10 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
             turn = orient[side_foot[s]][t] @ rest[s].T  # from the rest frame to the target's
             pts.append(targ[f"{s}_ankle"][t, :2] + (usable[s, len(down)] @ turn.T)[:, :2])
         if pts:
-            delta[t, :2] = clamp_to_polygon(zmp[t], np.vstack(pts), COM_MARGIN) - zmp[t]
-    return com + gaussian_smooth(delta, COM_SMOOTH_S * CANONICAL_FPS)
+            moved[t] = clamp_to_polygon(zmp[t], np.vstack(pts), COM_MARGIN) - zmp[t]
+    out = com.copy()
+    out[:, :2] += _cart_table_shift(com, moved, weight, CANONICAL_FPS)
+    return out
 
 
 def _sole_heights_and_points(robot, model, data, qpos, pts, names):
