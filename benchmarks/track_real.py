@@ -72,22 +72,25 @@ def _clips(split: str, limit: int, deepmimic: bool):
     return clips
 
 
-def _row(label, results, feet, fps):
-    """One table row; ``feet`` is :func:`_feet`'s (joints, heights above the floor when flat)."""
-    from physmodpo_core.metrics import foot_skating_ratio, jerk
+def _skating(positions: np.ndarray, feet, fps: float) -> float:
+    """The foot skating ratio of ``positions`` (T, J, 3) with ``feet`` from :func:`_feet`."""
+    from physmodpo_core.metrics import foot_skating_ratio
 
     joints, depth = feet
+    p = np.array(positions, dtype=np.float64)
+    p[:, joints, 2] -= depth
+    return foot_skating_ratio(p, fps, joints)
 
-    def skating(positions):
-        p = np.array(positions, dtype=np.float64)
-        p[:, joints, 2] -= depth
-        return foot_skating_ratio(p, fps, joints)
+
+def _row(label, results, feet, fps):
+    """One table row; ``feet`` is :func:`_feet`'s (joints, heights above the floor when flat)."""
+    from physmodpo_core.metrics import jerk
 
     ok = [r.success for r in results]
     mean_err = [float(np.mean(r.diagnostics["body_pos_error"])) for r in results]
     max_err = [float(np.max(r.diagnostics["body_pos_error"])) for r in results]
-    skate = [skating(r.motion.positions) for r in results]
-    skate_ref = [skating(r.reference.positions) for r in results]
+    skate = [_skating(r.motion.positions, feet, fps) for r in results]
+    skate_ref = [_skating(r.reference.positions, feet, fps) for r in results]
     jerk_t = [jerk(r.motion.positions, fps) for r in results]
     jerk_r = [jerk(r.reference.positions[: r.motion.n_frames], fps) for r in results]
     return (f"{label:<28} {len(results):>5} {np.mean(ok):>8.2f} {100 * np.mean(mean_err):>9.1f} "

@@ -94,18 +94,16 @@ def test_the_skating_ratio_sees_the_robots_soles():
 import numpy as np
 from physmodpo_core import get_registry
 from physmodpo_core.metrics import foot_skating_ratio
-from track_real import _feet
+from track_real import _feet, _skating
 for name in ("unitree-h1", "unitree-g1"):
     emb = get_registry().create("embodiment", name, {})
     q = np.repeat(emb.rest_qpos()[None], 31, axis=0)
     q[:, 0] += np.arange(31) / 30.0
     p = emb.qpos_to_motion(q, 30.0).positions
-    joints, depth = _feet(emb)
-    names = [emb.skeleton.joint_names[j] for j in joints]
-    lowered = p.copy()
-    lowered[:, joints, 2] -= depth
-    print(name, names[0].startswith("left_"), names[1].startswith("right_"), round(foot_skating_ratio(lowered, 30.0, joints), 2),
-          round(foot_skating_ratio(p, 30.0, joints), 2))
+    feet = _feet(emb)
+    names = [emb.skeleton.joint_names[j] for j in feet[0]]
+    print(name, names[0].startswith("left_"), names[1].startswith("right_"), round(_skating(p, feet, 30.0), 2),
+          round(foot_skating_ratio(p, 30.0, feet[0]), 2))
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=BENCH, timeout=120,
                        env=dict(os.environ, OMP_NUM_THREADS="1"))
