@@ -65,7 +65,8 @@ from physmodpo_core.npzio import atomic_write
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
            "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "COM_MARGIN",
-           "ANKLE_TORQUE_SHARE", "ZMP_SMOOTH_FRAMES", "ZMP_EDGE_FRAMES", "CART_SMOOTH", "FLIGHT_GUARD_S", "HIP_WIDTH", "human_com"]
+           "ANKLE_TORQUE_SHARE", "ZMP_SMOOTH_FRAMES", "ZMP_EDGE_FRAMES", "CART_SMOOTH", "FLIGHT_GUARD_S",
+           "HIP_WIDTH", "human_com"]
 
 ITERS = 10
 FIRST_ITERS = 60
@@ -435,9 +436,11 @@ def _smoothed_path(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FRAMES
     return c[r:-r], acc
 
 
-def _zmp_lever(c: np.ndarray, acc: np.ndarray) -> np.ndarray:
-    """(T,) ``z / (g + z'')`` of a point-mass path: its zero-moment point is ``c - lever * c''`` (horizontally)."""
-    return c[:, 2] / np.maximum(9.81 + acc[:, 2], 1.0)
+def _point_and_lever(c: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(zero-moment point (T, 2), lever (T,)) of a point-mass path ``c`` with acceleration ``acc``: the
+    lever is ``z / (g + z'')`` and the point ``c - lever * c''`` (horizontally)."""
+    lever = c[:, 2] / np.maximum(9.81 + acc[:, 2], 1.0)
+    return c[:, :2] - lever[:, None] * acc[:, :2], lever
 
 
 def _zero_moment_point(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FRAMES) -> np.ndarray:
@@ -445,17 +448,16 @@ def _zero_moment_point(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FR
     on the path smoothed by :func:`_smoothed_path`."""
     if len(com) < 3:
         return com[:, :2].copy()
-    c, acc = _smoothed_path(com, fps, sigma)
-    return c[:, :2] - _zmp_lever(c, acc)[:, None] * acc[:, :2]
+    return _point_and_lever(*_smoothed_path(com, fps, sigma))[0]
 
 
-def _cart_table_shift(com: np.ndarray, zmp_shift: np.ndarray, weight: np.ndarray, fps: float) -> np.ndarray:
-    """(T, 2) horizontal shift ``d`` of the point-mass path ``com`` (T, 3) that moves its zero-moment
-    point by ``zmp_shift`` (T, 2) on the frames with ``weight`` (T,) 1, in the least-squares sense.
+def _cart_table_shift(lever: np.ndarray, zmp_shift: np.ndarray, weight: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 2) horizontal shift ``d`` of a point-mass path that moves its zero-moment point by
+    ``zmp_shift`` (T, 2) on the frames with ``weight`` (T,) 1, in the least-squares sense.
 
-    The cart-table model: a shift ``d`` moves the point by ``d - lever * d''`` (the lever from
-    :func:`_zmp_lever`, ``d''`` by central differences). So the path moves ahead of time and
-    accelerates the other way where the point must go towards a foot, as a walking body does;
+    The cart-table model: a shift ``d`` moves the point by ``d - lever * d''`` (``lever`` (T,) the
+    path's, :func:`_point_and_lever`; ``d''`` by central differences). So the path moves ahead of
+    time and accelerates the other way where the point must go towards a foot, as a walking body does;
     a shift that followed the wanted move frame by frame would, by its own acceleration, move the
     point away again (on the H1's lateral sway by more than it moved it). Frames with weight 0
     (the clip's ends) do not constrain the point; there the shift goes on with as little
@@ -465,15 +467,13 @@ def _cart_table_shift(com: np.ndarray, zmp_shift: np.ndarray, weight: np.ndarray
     from scipy.sparse import diags, identity
     from scipy.sparse.linalg import spsolve
 
-    T = len(com)
+    T = len(lever)
     if T < 3 or not np.any(weight):
         return np.zeros((T, 2))
-    c, acc = _smoothed_path(com, fps)
-    k = _zmp_lever(c, acc)
     rows = np.ones(T)
     rows[[0, -1]] = 0.0  # no second difference on the first and last frames
     d2 = diags([rows[1:] * fps ** 2, -2 * rows * fps ** 2, rows[:-1] * fps ** 2], [-1, 0, 1], shape=(T, T))
-    kd2 = diags(k) @ d2  # the point's move from the shift's acceleration
+    kd2 = diags(lever) @ d2  # the point's move from the shift's acceleration
     a = identity(T) - kd2
     h = a.T @ diags(weight) @ a + CART_SMOOTH * (kd2.T @ kd2) + 1e-9 * identity(T)
     out = spsolve(h.tocsc(), a.T @ (weight[:, None] * zmp_shift))
@@ -523,7 +523,9 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
                 if not len(poly):
                     poly = anchor[None, :2]
             usable[s, n] = np.c_[poly, np.zeros(len(poly))]
-    zmp = _zero_moment_point(com, CANONICAL_FPS)
+    if len(com) < 3:
+        return com.copy()
+    zmp, lever = _point_and_lever(*_smoothed_path(com, CANONICAL_FPS))  # (:func:`_zero_moment_point`'s point)
     moved = np.zeros_like(zmp)  # where the zero-moment point has to go, relative to where it is
     flight = ~np.asarray(on_floor, bool).any(axis=1)
     guard = int(round(FLIGHT_GUARD_S * CANONICAL_FPS))
@@ -547,7 +549,7 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
         if pts:
             moved[t] = clamp_to_polygon(zmp[t], np.vstack(pts), COM_MARGIN) - zmp[t]
     out = com.copy()
-    out[:, :2] += _cart_table_shift(com, moved, weight, CANONICAL_FPS)
+    out[:, :2] += _cart_table_shift(lever, moved, weight, CANONICAL_FPS)
     return out
 
 
