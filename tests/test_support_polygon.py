@@ -135,7 +135,7 @@ def test_a_lateral_sway_is_supported_by_the_dynamics_not_by_a_shift_per_frame(h1
     narrow walk on the H1's wide hips): the target's zero-moment point must go from foot to foot. The
     shifted target sways less than the feet are apart and gets its point there by accelerating, as
     the cart-table model says; a shift of the target onto each foot in turn would have swung its
-    point far outside both (by 50 cm and more on the H1's DeepMimic walk)."""
+    point far outside both (up to 65 cm on the H1's DeepMimic walk)."""
     from physmodpo_plugins.embodiments import retarget_ik as rik
 
     T, step = 150, 18  # 0.6 s stances, no double support
