@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from physmodpo_core.feet import clamp_to_polygon, clip_polygon, convex_hull
+from physmodpo_core.support import zero_moment_point
 
 
 def test_convex_hull_drops_inner_and_collinear_points_and_turns_counter_clockwise():
@@ -123,7 +124,7 @@ def test_near_a_flight_phase_the_point_stays_where_it_is(h1):
     out = rik._supported_com(h1, model, data, com, on, targ, orient, side)
     near = 9 + int(round(rik.FLIGHT_GUARD_S * 30))  # frames 0 to near - 1 are within the guard
     assert near >= 15
-    moved = rik._zero_moment_point(out, 30.0) - rik._zero_moment_point(com, 30.0)
+    moved = zero_moment_point(out, 30.0) - zero_moment_point(com, 30.0)
     assert np.abs(moved[4:near - 6]).max() < 3e-3  # (less the smoothing's reach into the guard)
     assert np.abs(out - com)[5:9].max() < 5e-3  # in flight
     held = rik._supported_com(h1, model, data, com, np.ones((T, 2), bool), targ, orient, side)
@@ -148,7 +149,7 @@ def test_a_lateral_sway_is_supported_by_the_dynamics_not_by_a_shift_per_frame(h1
         on[a:a + step, i % 2] = True
     com = np.c_[np.full(T, 0.03), 0.02 * np.sin(np.pi * np.arange(T) / step), np.full(T, 0.9)]
     out = rik._supported_com(h1, model, data, com, on, targ, orient, side)
-    zmp = rik._zero_moment_point(out, 30.0)
+    zmp = zero_moment_point(out, 30.0)
     mid = [a + step // 2 for a in range(step, T - step, step)]  # mid-stance frames away from the ends
     for t in mid:
         foot_y = 0.2 if on[t, 0] else -0.2

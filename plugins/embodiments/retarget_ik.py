@@ -39,7 +39,7 @@ Method (:func:`retarget_to_robot`)
    on one foot (its toes reach 14 cm), so a human's forward lean on a robot's short
    feet is taken back over them; and a human's narrow walk on the H1's wide hips
    gets the sway that carries the point from foot to foot. The shift is the
-   cart-table model's (:func:`_cart_table_shift`), solved over the whole clip.
+   cart-table model's (:func:`physmodpo_core.support.supported_shift`), solved over the whole clip.
    Near a flight phase (a run) the point is not moved.
 4. **Ground.** On frames where a foot is in stance the root is shifted
    vertically so the lowest sole point is at z = 0; in between the shift is
@@ -62,6 +62,7 @@ from functools import lru_cache
 import numpy as np
 
 from physmodpo_core.npzio import atomic_write
+from physmodpo_core.support import CART_SMOOTH, FLIGHT_GUARD_S, ZMP_EDGE_FRAMES, ZMP_SMOOTH_FRAMES
 
 __all__ = ["retarget_to_robot", "write_csv", "read_csv", "write_npz", "read_npz", "foot_contacts",
            "ITERS", "FIRST_ITERS", "CONTACT_HEIGHT", "CONTACT_SPEED", "COM_COST", "COM_MARGIN",
@@ -79,17 +80,8 @@ COM_MARGIN = 0.02
 #: ... and within the part of each sole where this share of its ankle's pitch torque limit holds the
 #: weight on it (the H1's 40 N m ankles carry its 51 kg only 8 cm ahead of the ankle on one foot)
 ANKLE_TORQUE_SHARE = 0.7
-#: ... the path smoothed over this many frames (std) before its zero-moment point is taken
-ZMP_SMOOTH_FRAMES = 2.0
-#: ... and not held to the support on this many frames at either end of a clip, where that point depends on the
-#: path's made-up extension (in a test, a path accelerating at its ends had it 16 to 39 cm out there)
-ZMP_EDGE_FRAMES = 3
-#: ... weight of the shift's acceleration (as the point's move it causes) against the point's misses
-CART_SMOOTH = 1e-2
-#: ... and none within this of a flight phase (no foot on the floor), s: a run's point-mass
-#: zero-moment point swings far outside a robot's short feet every stride, and following it moved the
-#: H1's running target back and forth by up to 17 cm, accelerating it in flight (not ballistic)
-FLIGHT_GUARD_S = 0.3
+# (the zero-moment point's smoothing, free edge frames, shift smoothness and flight guard:
+# :mod:`physmodpo_core.support`, shared with the trackers' ``support_shift``)
 #: share of the difference between the robot's hip width and the scaled human's by which each leg's
 #: targets (hip, knee, ankle, toe) move sideways, along the human pelvis's lateral axis (0 = the
 #: human's foot placement). The H1's hips are 41 cm apart and the G1's 23, the scaled human's 13 to
@@ -420,66 +412,6 @@ def _ankle_pitch(robot, model, data, foot: str) -> tuple[float, np.ndarray]:
     return float("inf"), np.zeros(3)
 
 
-def _smoothed_path(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FRAMES) -> tuple[np.ndarray, np.ndarray]:
-    """(path, acceleration), both (T, 3): ``com`` smoothed (``sigma`` frames) and its second derivative.
-
-    The path is extended at both ends at its end velocities before smoothing, so a clip cut in
-    mid-stride gets no made-up braking at its ends.
-    """
-    from physmodpo_core.tracking import gaussian_smooth
-
-    r = int(np.ceil(3 * sigma)) + 2
-    steps = np.arange(1, r + 1)[:, None]
-    ext = np.concatenate([com[0] - (com[1] - com[0]) * steps[::-1], com, com[-1] + (com[-1] - com[-2]) * steps])
-    c = gaussian_smooth(ext, sigma)
-    acc = (np.gradient(np.gradient(c, axis=0), axis=0) * fps ** 2)[r:-r]
-    return c[r:-r], acc
-
-
-def _point_and_lever(c: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(zero-moment point (T, 2), lever (T,)) of a point-mass path ``c`` with acceleration ``acc``: the
-    lever is ``z / (g + z'')`` and the point ``c - lever * c''`` (horizontally)."""
-    lever = c[:, 2] / np.maximum(9.81 + acc[:, 2], 1.0)
-    return c[:, :2] - lever[:, None] * acc[:, :2], lever
-
-
-def _zero_moment_point(com: np.ndarray, fps: float, sigma: float = ZMP_SMOOTH_FRAMES) -> np.ndarray:
-    """(T, 2) zero-moment point of a point mass on the path ``com`` (T, 3): ``c - z c'' / (g + z'')``,
-    on the path smoothed by :func:`_smoothed_path`."""
-    if len(com) < 3:
-        return com[:, :2].copy()
-    return _point_and_lever(*_smoothed_path(com, fps, sigma))[0]
-
-
-def _cart_table_shift(lever: np.ndarray, zmp_shift: np.ndarray, weight: np.ndarray, fps: float) -> np.ndarray:
-    """(T, 2) horizontal shift ``d`` of a point-mass path that moves its zero-moment point by
-    ``zmp_shift`` (T, 2) on the frames with ``weight`` (T,) 1, in the least-squares sense.
-
-    The cart-table model: a shift ``d`` moves the point by ``d - lever * d''`` (``lever`` (T,) the
-    path's, :func:`_point_and_lever`; ``d''`` by central differences). So the path moves ahead of
-    time and accelerates the other way where the point must go towards a foot, as a walking body does;
-    a shift that followed the wanted move frame by frame would, by its own acceleration, move the
-    point away again (on the H1's lateral sway by more than it moved it). Frames with weight 0
-    (the clip's ends) do not constrain the point; there the shift goes on with as little
-    acceleration as the others allow (:data:`CART_SMOOTH`). One sparse banded solve over the
-    whole clip, both axes.
-    """
-    from scipy.sparse import diags, identity
-    from scipy.sparse.linalg import spsolve
-
-    T = len(lever)
-    if T < 3 or not np.any(weight):
-        return np.zeros((T, 2))
-    rows = np.ones(T)
-    rows[[0, -1]] = 0.0  # no second difference on the first and last frames
-    d2 = diags([rows[1:] * fps ** 2, -2 * rows * fps ** 2, rows[:-1] * fps ** 2], [-1, 0, 1], shape=(T, T))
-    kd2 = diags(lever) @ d2  # the point's move from the shift's acceleration
-    a = identity(T) - kd2
-    h = a.T @ diags(weight) @ a + CART_SMOOTH * (kd2.T @ kd2) + 1e-9 * identity(T)
-    out = spsolve(h.tocsc(), a.T @ (weight[:, None] * zmp_shift))
-    return np.asarray(out).reshape(T, 2)
-
-
 def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, targ: dict, orient: dict,
                    side_foot: dict) -> np.ndarray:
     """The centre-of-mass targets (T, 3) shifted horizontally so that their zero-moment point is supported.
@@ -488,23 +420,17 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
     convex hull of those feet's soles at their targets (position ``targ["<side>_ankle"]``,
     orientation ``orient[foot]``), each sole cut to where its ankle pitch torque carries its share
     of the weight (:data:`ANKLE_TORQUE_SHARE` of ``n * tau / (m g)`` ahead of and behind the
-    ankle with ``n`` feet down), shrunk by :data:`COM_MARGIN`. The target's zero-moment point
-    (:func:`_zero_moment_point`) is what must lie in it -- not the centre of mass, which a walk
-    carries ahead of the stance foot -- and where it does not, the point is moved onto the
-    support by the path's shift that does so in the cart-table model (:func:`_cart_table_shift`),
-    over the whole clip at once: the path starts to move before the point must, so the target
-    does not jump when a foot lands, and the shift's own acceleration is part of what moves the
-    point. (Shifting the path frame by frame by the point's miss, smoothed over 0.1 s, had swung the
-    H1's point up to 65 cm outside its feet on DeepMimic's walk, where the human's was up to 20 cm
-    off them.)
-    Within :data:`FLIGHT_GUARD_S` of a frame with no foot down (a run, a jump) the point is kept
-    where it is: there the point-mass model's zero-moment point says little about a stance of a
-    few frames, and a shift that changes from stride to stride would accelerate the centre of
-    mass in flight. On the first and last :data:`ZMP_EDGE_FRAMES` frames it is free.
+    ankle with ``n`` feet down), shrunk by :data:`COM_MARGIN`. The target's zero-moment point is
+    what must lie in it -- not the centre of mass, which a walk carries ahead of the stance foot --
+    and where it does not, the whole path is shifted by the cart-table model's solve
+    (:func:`physmodpo_core.support.supported_shift`, which also says what is done near flight and at
+    the clip's ends): the path starts to move before the point must, so the target does not jump
+    when a foot lands.
     """
     import mujoco
 
-    from physmodpo_core.feet import clamp_to_polygon, clip_polygon, convex_hull
+    from physmodpo_core.feet import clip_polygon, convex_hull
+    from physmodpo_core.support import supported_shift
     from physmodpo_core.types import CANONICAL_FPS
 
     mg = robot.total_mass * 9.81
@@ -525,31 +451,17 @@ def _supported_com(robot, model, data, com: np.ndarray, on_floor: np.ndarray, ta
             usable[s, n] = np.c_[poly, np.zeros(len(poly))]
     if len(com) < 3:
         return com.copy()
-    zmp, lever = _point_and_lever(*_smoothed_path(com, CANONICAL_FPS))  # (:func:`_zero_moment_point`'s point)
-    moved = np.zeros_like(zmp)  # where the zero-moment point has to go, relative to where it is
-    flight = ~np.asarray(on_floor, bool).any(axis=1)
-    guard = int(round(FLIGHT_GUARD_S * CANONICAL_FPS))
-    if flight.any() and guard > 0:
-        near = np.convolve(flight.astype(float), np.ones(2 * guard + 1), mode="same") > 0
-    else:
-        near = flight
-    # every frame's point stays where it is or moves into the support, except near the clip's ends,
-    # where it depends on the path's made-up extension
-    weight = np.zeros(len(com))
-    edge = ZMP_EDGE_FRAMES
-    weight[edge:len(com) - edge] = 1.0
-    for t in range(edge, len(com) - edge):
-        if near[t]:
-            continue
+
+    def support(t):
         down = [s for k, s in enumerate(("left", "right")) if on_floor[t, k]]
         pts = []
         for s in down:
             turn = orient[side_foot[s]][t] @ rest[s].T  # from the rest frame to the target's
             pts.append(targ[f"{s}_ankle"][t, :2] + (usable[s, len(down)] @ turn.T)[:, :2])
-        if pts:
-            moved[t] = clamp_to_polygon(zmp[t], np.vstack(pts), COM_MARGIN) - zmp[t]
+        return np.vstack(pts) if pts else None
+
     out = com.copy()
-    out[:, :2] += _cart_table_shift(lever, moved, weight, CANONICAL_FPS)
+    out[:, :2] += supported_shift(com, CANONICAL_FPS, on_floor, support, COM_MARGIN)
     return out
 
 
