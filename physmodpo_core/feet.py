@@ -96,18 +96,18 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) < 3:
         return pts.copy()
-    P = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    P = sorted(map(tuple, pts.tolist()))  # by x, then y (on Python floats: a few dozen points per call)
     lower: list = []
     upper: list = []
     for q in P:
         while len(lower) >= 2 and _cross(lower[-2], lower[-1], q) <= 0:
             lower.pop()
         lower.append(q)
-    for q in P[::-1]:
+    for q in reversed(P):
         while len(upper) >= 2 and _cross(upper[-2], upper[-1], q) <= 0:
             upper.pop()
         upper.append(q)
-    return np.array(lower[:-1] + upper[:-1])
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64).reshape(-1, pts.shape[1])
 
 
 def clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
@@ -143,7 +143,9 @@ def clamp_to_polygon(p: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarra
         ab = b - a
         t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
         return a + t * ab
-    if all(_cross(hull[i], hull[(i + 1) % len(hull)], p) >= 0 for i in range(len(hull))):
+    corners = hull.tolist()
+    q = (float(p[0]), float(p[1]))
+    if all(_cross(corners[i - 1], corners[i], q) >= 0 for i in range(len(corners))):
         return p.copy()
     best, best_d = p, np.inf
     for i in range(len(hull)):
