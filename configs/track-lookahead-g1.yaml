@@ -5,7 +5,8 @@
 # the cost (80 times its physics against 61).
 # The H1 gained nothing from 12 (39 and 37 clips at seeds 0 and 1, against 36 and 39 with 8).
 # (Those figures predate the retargeting's cart-table CoM shift; with it the G1 held 42 and 41 of
-# the 44 at seeds 0 and 1 with 12, and 46 and 45 of the 51 clips with DeepMimic's: README.)
+# the 44 at seeds 0 and 1 with 12, and 46 and 45 of the 51 clips with DeepMimic's; with the
+# tracker's support shift too, the default now, 41 and 42 of the 44 and 45 and 46 of the 51: README.)
 #   physmodpo track default --split test --spec configs/track-lookahead-g1.yaml --workers 2 --out runs/track-g1
 name: track-lookahead-g1
 seed: 0
