@@ -117,3 +117,6 @@ def test_a_walk_the_reactive_tracker_lost_is_held_with_the_shift(smpl, embedded_
     on = reg.create("tracker", "mujoco-wbc", {"support_shift": True}).track(clip, smpl)
     assert not off.success and off.failure_frame < 79
     assert on.success, on.failure_reason
+    # the result says how far the targets were moved
+    assert off.info["support_shift_max"] == 0.0 == off.info["support_shift_mean"]
+    assert 0.0 < on.info["support_shift_mean"] < on.info["support_shift_max"] < 0.1

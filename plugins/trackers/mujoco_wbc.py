@@ -1112,7 +1112,10 @@ class MujocoWBC:
             _keep(self._spare_controllers, model, ep.ctrl)
         info.update({"wall_seconds": time.perf_counter() - t0, "controller_seconds": solve_time,
                      "physics_seconds": plant.physics_seconds, "control_steps": step,
-                     "reference_limit_clipped": ep.ref.limit_clipped})
+                     "reference_limit_clipped": ep.ref.limit_clipped,
+                     # how far the support shift moved the root and centre-of-mass targets, m
+                     "support_shift_max": float(_norms(ep.support_d).max(initial=0.0)),
+                     "support_shift_mean": float(_norms(ep.support_d).mean()) if len(ep.support_d) else 0.0})
         if planner is not None:
             info.update({"lookahead_rollouts": planner.rollouts, "lookahead_seconds": planner.seconds,
                          "lookahead_pruned_steps": planner.pruned_steps, "lookahead_steps": planner.rollout_steps,
