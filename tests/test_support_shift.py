@@ -107,8 +107,8 @@ def test_the_feasibility_residual_measures_the_reference_not_the_shifted_targets
 
 
 def test_a_walk_the_reactive_tracker_lost_is_held_with_the_shift(smpl, embedded_clip):
-    """walk_angry_001's capture leans its zero-moment point up to 30 cm off its feet (the first 80
-    frames); followed as captured, the reactive tracker loses it at frame 72."""
+    """walk_angry_001's capture has its zero-moment point up to 30 cm off its planted soles on single
+    frames of its first 3 s; followed as captured, the reactive tracker loses it at frame 72."""
     from physmodpo_core import get_registry
 
     clip = embedded_clip("dataset-1_walk_angry_001", 80)
