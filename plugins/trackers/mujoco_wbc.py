@@ -288,7 +288,7 @@ class _Episode:
             self.ref_contact |= flight & foot_contacts_from_reference(heights, speeds, params.flight_landing_height,
                                                                       params.landing_speed)
         # the cleaned target: planted feet put exactly on the floor frame by frame
-        self._target_sole: dict[int, np.ndarray] = {}  # foot -> (T, P) sole-corner heights of the target
+        self._target_sole: dict[int, np.ndarray] = {}  # foot -> (T, P, 3) sole corners of the target
         self.target = reference.translated(np.c_[
             np.zeros((reference.n_frames, 2)), ground_planted_feet(heights, self.ref_contact)])
         self.ref = CompiledReference(embodiment, model, self.target, smooth_s=params.smooth_s, edge=params.smooth_edge)
@@ -311,8 +311,8 @@ class _Episode:
                 # the root and centre-of-mass targets move together (the joint and swing-foot targets
                 # do not): where the reference's zero-moment point leaves its planted soles
                 d = self._support_shift(com)
-                dv = np.gradient(d, axis=0) * reference.fps if len(d) > 1 else np.zeros_like(d)
-                da = np.gradient(dv, axis=0) * reference.fps if len(d) > 1 else np.zeros_like(d)
+                dv = frame_gradient(d) * reference.fps if len(d) > 1 else np.zeros_like(d)
+                da = frame_gradient(dv) * reference.fps if len(d) > 1 else np.zeros_like(d)
                 self.ref.qpos[:, :2] += d
                 self.ref.qvel[:, :2] += dv  # (a free joint's linear velocity is in the world frame)
                 self.ref.qacc[:, :2] += da
@@ -350,10 +350,7 @@ class _Episode:
         (:func:`physmodpo_core.support.supported_shift`, margin ``support_margin``)."""
         from physmodpo_core.support import supported_shift
 
-        corners = []  # per foot: (T, P, 2) the cleaned target's sole corners
-        for k, j in enumerate(self.foot_joint):
-            rot, pos = self.target.world_rotations[:, j], self.target.positions[:, j]
-            corners.append((pos[:, None, :] + np.einsum("tij,pj->tpi", rot, self.ctrl.sole[k]))[..., :2])
+        corners = [self._target_soles(k)[..., :2] for k in range(len(self.foot_joint))]
 
         def support(t):
             return np.vstack([c[t][down] for c, down in zip(corners, self.sole_down[t])])
@@ -396,17 +393,25 @@ class _Episode:
             pos[:, 2] += np.where(self.ref_contact[:, k], 0.0, np.maximum(clearance - low, 0.0))
         return pos
 
-    def _target_sole_z(self, k: int) -> np.ndarray:
-        """:meth:`_sole_z` of the cleaned target, computed once per foot."""
+    def _target_soles(self, k: int) -> np.ndarray:
+        """:meth:`_sole_points` of the cleaned target, computed once per foot."""
         if k not in self._target_sole:
-            self._target_sole[k] = self._sole_z(self.target, k)
+            self._target_sole[k] = self._sole_points(self.target, k)
         return self._target_sole[k]
+
+    def _target_sole_z(self, k: int) -> np.ndarray:
+        """(T, P) heights of foot k's sole corners in the cleaned target."""
+        return self._target_soles(k)[..., 2]
+
+    def _sole_points(self, motion, k: int) -> np.ndarray:
+        """(T, P, 3) world positions of foot k's sole corners in ``motion``."""
+        j = self.foot_joint[k]
+        rot, pos = motion.world_rotations[:, j], motion.positions[:, j]
+        return pos[:, None, :] + np.einsum("tij,pj->tpi", rot, self.ctrl.sole[k])
 
     def _sole_z(self, motion, k: int) -> np.ndarray:
         """(T, P) heights of foot k's sole corners in ``motion``."""
-        j = self.foot_joint[k]
-        rot, pos = motion.world_rotations[:, j], motion.positions[:, j]
-        return (pos[:, None, :] + np.einsum("tij,pj->tpi", rot, self.ctrl.sole[k]))[..., 2]
+        return self._sole_points(motion, k)[..., 2]
 
     def _sole_down(self, tol: float) -> np.ndarray:
         """(T, F, P) which sole corners of each planted reference foot are down (near its lowest corner)."""
@@ -418,11 +423,7 @@ class _Episode:
 
     def _ref_sole_heights(self, k: int) -> np.ndarray:
         """Lowest sole-point height of foot k over the reference frames."""
-        skel_j = self.foot_joint[k]
-        rot = self.motion.world_rotations[:, skel_j]
-        pos = self.motion.positions[:, skel_j]
-        pts = pos[:, None, :] + np.einsum("tij,pj->tpi", rot, self.ctrl.sole[k])
-        return pts[..., 2].min(-1)
+        return self._sole_z(self.motion, k).min(-1)
 
     def _prepare_targets(self, condition) -> None:
         skel = self.emb.skeleton
