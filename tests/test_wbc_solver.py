@@ -339,6 +339,32 @@ def test_kernels_calling_mujoco_give_the_bindings_results(monkeypatch):
         assert np.array_equal(direct.motion.positions, bound.motion.positions)
         assert np.array_equal(direct.diagnostics["body_pos_error"], bound.diagnostics["body_pos_error"])
 
+def test_the_angular_momentum_task_in_the_compiled_step_gives_the_step_by_step_results(monkeypatch):
+    """With ``w_angmom`` > 0 the joint QP's step still runs as one compiled call, and tracks bitwise as the
+    controller's step-by-step path (its Python force stage) does; the task changes the motion."""
+    from physmodpo_core.data.dataset import load_default
+
+    reg = get_registry()
+    clip = next(m for m in load_default("test") if "walk" in m.name).slice(0, 30)
+    emb = reg.create("embodiment", "smpl", {})
+    tracker = reg.create("tracker", "mujoco-wbc", {"w_angmom": 10.0})
+    model = tracker._model(emb)[0]
+    assert WholeBodyController(emb, model, WBCGains(w_angmom=10.0))._fused
+    fused = tracker.track(clip, emb)
+    plain = reg.create("tracker", "mujoco-wbc", {}).track(clip, emb)
+    init = WholeBodyController.__init__
+
+    def step_by_step(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._fused = False
+
+    monkeypatch.setattr(WholeBodyController, "__init__", step_by_step)
+    stepwise = reg.create("tracker", "mujoco-wbc", {"w_angmom": 10.0}).track(clip, emb)
+    assert fused.motion.n_frames == stepwise.motion.n_frames == clip.n_frames
+    assert np.array_equal(fused.motion.positions, stepwise.motion.positions)
+    assert not np.array_equal(fused.motion.positions, plain.motion.positions)
+
+
 def test_a_tracker_reusing_its_simulation_data_tracks_as_a_new_one():
     """A tracker keeps its ``MjData`` and controller between tracks (reset when taken): clips tracked one
     after another by one tracker come out bitwise as each tracked by a new tracker, lookahead rollouts

@@ -302,9 +302,10 @@ class WholeBodyController:
                    "contact_damping": gains.contact_damping, "contact_stiffness": gains.contact_stiffness,
                    "constraint_reg": CONSTRAINT_REG, "kp_c": self.kp_c, "kd_c": self.kd_c, "mass": self.mass,
                    "w_com": gains.w_com, "force_reg": gains.force_reg, "w_torque_limit": gains.w_torque_limit,
-                   "torque_limit_passes": int(gains.torque_limit_passes), "kp_f": self.kp_f, "kd_f": self.kd_f}
+                   "torque_limit_passes": int(gains.torque_limit_passes), "kp_f": self.kp_f, "kd_f": self.kd_f,
+                   "w_angmom": gains.w_angmom, "angmom_damping": gains.angmom_damping}
         self._qp_gains = np.array([float(scalars[k]) for k in JOINT_QP_GAINS])
-        self._fused = self._fn is not None and not gains.w_angmom > 0
+        self._fused = self._fn is not None
 
     def reset(self) -> None:
         """Forgets the warm starts of earlier steps: the controller then behaves as a new one (what it keeps
@@ -656,16 +657,17 @@ class WholeBodyController:
         if tasks is not None:
             t = tasks
             ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_tasks_mj(
-                self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref,
-                v_ref, a_ref, W, t.bodies, t.pos, t.vel, t.acc, t.weight, layout[3], layout[1], contacts.points,
-                contacts.heights, com_ref[0], com_ref[1], com_ref[2], self.pyramid, warm, self.act_dof, self.tau_max,
-                self._qp_gains)
+                self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
+                data.subtree_angmom, M, h, q_ref, v_ref, a_ref, W, t.bodies, t.pos, t.vel, t.acc, t.weight, layout[3],
+                layout[1], contacts.points, contacts.heights, com_ref[0], com_ref[1], com_ref[2], com_ref[3],
+                com_ref[4], self.pyramid, warm, self.act_dof, self.tau_max, self._qp_gains)
         else:
             U, g_extra = rows
             ok, tau, qacc, gen_f, residual, passive, saturation = joint_qp_mj(
-                self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com, M, h, q_ref,
-                v_ref, a_ref, W, U, g_extra, layout[3], layout[1], contacts.points, contacts.heights, com_ref[0],
-                com_ref[1], com_ref[2], self.pyramid, warm, self.act_dof, self.tau_max, self._qp_gains)
+                self._fn, self._m, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
+                data.subtree_angmom, M, h, q_ref, v_ref, a_ref, W, U, g_extra, layout[3], layout[1], contacts.points,
+                contacts.heights, com_ref[0], com_ref[1], com_ref[2], com_ref[3], com_ref[4], self.pyramid, warm,
+                self.act_dof, self.tau_max, self._qp_gains)
         if not ok:
             return None
         self._warm[id(data)] = (key, passive)

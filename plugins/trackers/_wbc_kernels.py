@@ -575,18 +575,41 @@ def centroidal_mj(fn, m, d, qpos_d, qvel_d, subtree_com, subtree_angmom, qpos, q
     return com, ang
 
 
+@njit(cache=True, error_model="numpy")
+def angmom_rows(fn, m, d, subtree_angmom, pts, c, pyramid, mass, ang_ref, ang_rate_ref, damping):
+    """``(mom (3, 4 nc), t_des (3,))`` of the angular-momentum task: each pyramid edge's moment about the
+    centre of mass ``c`` at its contact point, and the desired rate ``ang_rate_ref + damping (ang_ref - L)``,
+    both over the mass, ``L`` the body's angular momentum about its centre of mass (``mj_subtreeVel``);
+    see :meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController._nnls_stage`."""
+    _call_pp(fn[_SUBTREEVEL], (m, d))
+    nc = pts.shape[0]
+    mom = np.empty((3, 4 * nc))
+    for i in range(nc):
+        r = pts[i] - c
+        for e in range(4):
+            dx, dy, dz = pyramid[0, e], pyramid[1, e], pyramid[2, e]
+            mom[0, 4 * i + e] = (r[1] * dz - r[2] * dy) / mass
+            mom[1, 4 * i + e] = (r[2] * dx - r[0] * dz) / mass
+            mom[2, 4 * i + e] = (r[0] * dy - r[1] * dx) / mass
+    return mom, (ang_rate_ref + damping * (ang_ref - subtree_angmom[1])) / mass
+
+
 #: the scalars :func:`joint_qp_mj` takes, in the order of its ``gains`` array
 JOINT_QP_GAINS = ("kp_r", "kd_r", "kp_j", "kd_j", "contact_damping", "contact_stiffness", "constraint_reg", "kp_c",
-                  "kd_c", "mass", "w_com", "force_reg", "w_torque_limit", "torque_limit_passes", "kp_f", "kd_f")
+                  "kd_c", "mass", "w_com", "force_reg", "w_torque_limit", "torque_limit_passes", "kp_f", "kd_f",
+                  "w_angmom", "angmom_damping")
 
 
 @njit(cache=True, error_model="numpy")
-def joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_ref, W, U, g_extra, order, k, pts,
-                heights, com_pos, com_vel, com_acc, pyramid, warm, act, lim, gains):
-    """A whole control step of the joint QP in one call, without the angular-momentum task: the desired
-    accelerations (:func:`desired_qacc_mj`), the contact rows (:func:`contact_rows_mj`), the Schur stage,
-    the centre-of-mass feedback (:func:`com_feedback_mj`), the force stage and the torques
-    (:func:`torques_kernel`), the same functions on the same values as the controller's step by step
+def joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, subtree_angmom, M, h, q_ref, v_ref, a_ref, W, U, g_extra,
+                order, k, pts, heights, com_pos, com_vel, com_acc, ang_ref, ang_rate_ref, pyramid, warm, act, lim,
+                gains):
+    """A whole control step of the joint QP in one call: the desired accelerations
+    (:func:`desired_qacc_mj`), the contact rows (:func:`contact_rows_mj`), the Schur stage, the
+    centre-of-mass feedback (:func:`com_feedback_mj`), the angular-momentum task where ``w_angmom`` > 0
+    (the contact forces' moment about the centre of mass towards ``ang_rate_ref`` plus damping of the
+    momentum's error against ``ang_ref``), the force stage and the torques (:func:`torques_kernel`), the
+    same functions on the same values as the controller's step by step
     (:meth:`~physmodpo_plugins.trackers._wbc.WholeBodyController.solve`), so the same results.
 
     ``gains`` holds the scalars :data:`JOINT_QP_GAINS` names. Returns ``(ok, tau, qacc, gen_f, residual,
@@ -601,8 +624,13 @@ def joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_r
     c, cd, a_c = com_feedback_mj(fn, m, d, subtree_com, qvel, com_pos, com_vel, com_acc, gains[7], gains[8])
     target = a_c.copy()
     target[2] += 9.81
-    qacc, gen_f, residual, passive = force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, gains[9], target, gains[10],
-                                                 np.zeros((3, 0)), np.zeros(3), 0.0, gains[11], warm, act, lim,
+    mass, w_angmom = gains[9], gains[16]
+    if w_angmom > 0:
+        mom, t_des = angmom_rows(fn, m, d, subtree_angmom, pts, c, pyramid, mass, ang_ref, ang_rate_ref, gains[17])
+    else:
+        mom, t_des = np.zeros((3, 0)), np.zeros(3)
+    qacc, gen_f, residual, passive = force_stage(M, h, Hb, gb, q0, Q, Jc, pyramid, mass, target, gains[10],
+                                                 mom, t_des, w_angmom, gains[11], warm, act, lim,
                                                  int(gains[13]), gains[12])
     tau, saturation = torques_kernel(M, qacc, h, gen_f, act, lim)
     return True, tau, qacc, gen_f, residual, passive, saturation
@@ -633,14 +661,15 @@ def point_task_rows_mj(fn, m, d, xpos, qvel, bodies, pos, vel, acc, weight, kp, 
 
 
 @njit(cache=True, error_model="numpy")
-def joint_qp_tasks_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_ref, W, task_bodies, task_pos,
-                      task_vel, task_acc, task_weight, order, k, pts, heights, com_pos, com_vel, com_acc, pyramid,
-                      warm, act, lim, gains):
+def joint_qp_tasks_mj(fn, m, d, qpos, qvel, xpos, subtree_com, subtree_angmom, M, h, q_ref, v_ref, a_ref, W,
+                      task_bodies, task_pos, task_vel, task_acc, task_weight, order, k, pts, heights, com_pos, com_vel,
+                      com_acc, ang_ref, ang_rate_ref, pyramid, warm, act, lim, gains):
     """:func:`joint_qp_mj` with the Cartesian position tasks' rows computed here (:func:`point_task_rows_mj`)."""
     U, g_extra = point_task_rows_mj(fn, m, d, xpos, qvel, task_bodies, task_pos, task_vel, task_acc, task_weight,
                                     gains[14], gains[15])
-    return joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, M, h, q_ref, v_ref, a_ref, W, U, g_extra, order, k,
-                       pts, heights, com_pos, com_vel, com_acc, pyramid, warm, act, lim, gains)
+    return joint_qp_mj(fn, m, d, qpos, qvel, xpos, subtree_com, subtree_angmom, M, h, q_ref, v_ref, a_ref, W, U,
+                       g_extra, order, k, pts, heights, com_pos, com_vel, com_acc, ang_ref, ang_rate_ref, pyramid, warm,
+                       act, lim, gains)
 
 
 @njit(cache=True, error_model="numpy")
@@ -902,15 +931,15 @@ def warm_up() -> None:
     bodies = np.array([1, 2], np.int64)
     for U in (np.zeros((0, n)), rng.normal(size=(3, n))):
         joint_qp_mj(fn, model._address, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
-                    np.ascontiguousarray(M[:n, :n]),
+                    data.subtree_angmom, np.ascontiguousarray(M[:n, :n]),
                     np.zeros(n), q_ref, np.zeros(n), np.zeros(n), np.ones(n), U, np.zeros(n), bodies,
                     np.zeros(nc, np.int64), rng.normal(size=(nc, 3)), np.array([0.0, 0.01]), pos, np.zeros(3),
-                    np.zeros(3), pyramid, np.zeros(0, np.bool_), np.arange(6, n), np.ones(n - 6),
-                    np.ones(len(JOINT_QP_GAINS)))
+                    np.zeros(3), np.zeros(3), np.zeros(3), pyramid, np.zeros(0, np.bool_), np.arange(6, n),
+                    np.ones(n - 6), np.ones(len(JOINT_QP_GAINS)))
     for nt in (0, 1):
         joint_qp_tasks_mj(fn, model._address, data._address, data.qpos, data.qvel, data.xpos, data.subtree_com,
-                          np.ascontiguousarray(M[:n, :n]), np.zeros(n), q_ref, np.zeros(n), np.zeros(n), np.ones(n),
-                          np.full(nt, 2, np.int64), np.zeros((nt, 3)), np.zeros((nt, 3)), np.zeros((nt, 3)),
-                          np.ones(nt), bodies, np.zeros(nc, np.int64), rng.normal(size=(nc, 3)), np.array([0.0, 0.01]),
-                          pos, np.zeros(3), np.zeros(3), pyramid, np.zeros(0, np.bool_), np.arange(6, n),
-                          np.ones(n - 6), np.ones(len(JOINT_QP_GAINS)))
+                          data.subtree_angmom, np.ascontiguousarray(M[:n, :n]), np.zeros(n), q_ref, np.zeros(n),
+                          np.zeros(n), np.ones(n), np.full(nt, 2, np.int64), np.zeros((nt, 3)), np.zeros((nt, 3)),
+                          np.zeros((nt, 3)), np.ones(nt), bodies, np.zeros(nc, np.int64), rng.normal(size=(nc, 3)),
+                          np.array([0.0, 0.01]), pos, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), pyramid,
+                          np.zeros(0, np.bool_), np.arange(6, n), np.ones(n - 6), np.ones(len(JOINT_QP_GAINS)))
