@@ -7,7 +7,8 @@
 # against 48, 47, 49 without it: DeepMimic's kick is held or lost by the seed either way), at
 # about 30 to 40 times the reactive cost, so the loop's specs keep the reactive tracker and this
 # spec is for tracking real or generated clips you want to keep. The robots gain nothing from
-# the task (G1 and H1 hold as many of the 51 clips at seed 0), so their specs leave it off.
+# the task (at seed 0 the G1 and H1 hold as many of the 51 clips, at seed 1 the G1 one fewer),
+# so their specs leave it off.
 # Its rollouts step the physics at the plant's rate (the default), where the kept plan's rollout
 # is continued rather than redone: that is faster than rollouts at 360 Hz (which cannot be
 # continued) and tracks the same clips (README, "Bodies, retargeting and tracking").
