@@ -74,6 +74,7 @@ def _work(job):
     i, tracker_name, emb_name, overrides, seconds, seed, emb_params = job
     from physmodpo_core import get_registry
     from physmodpo_core.data.dataset import load_default
+    from physmodpo_core.tracking import local_body_error
 
     key = (tracker_name, emb_name, tuple(sorted(overrides.items())), tuple(sorted(emb_params.items())))
     if _STATE.get("key") != key:
@@ -94,9 +95,10 @@ def _work(job):
     r = _STATE["tracker"].track(ref, emb, seed=seed)
     wall = time.perf_counter() - t0
     err = r.diagnostics["body_pos_error"]
+    local = local_body_error(r.motion.positions, ref.positions[: r.motion.n_frames])
     return (i, str(m.meta.get("content", "?")), bool(r.success), float(np.mean(err)), float(np.max(err)),
             r.failure_reason, int(r.failure_frame), r.motion.n_frames / m.fps, wall, m.name,
-            float(r.info.get("physics_seconds", 0.0)))
+            float(r.info.get("physics_seconds", 0.0)), float(np.mean(local)))
 
 
 def main(argv=None) -> int:
@@ -145,17 +147,19 @@ def main(argv=None) -> int:
         groups[r[1]].append(r)
         if args.verbose:
             print(f"  {r[9]:<48} {'ok ' if r[2] else 'FAIL'} mean {100 * r[3]:5.1f} cm max {100 * r[4]:5.1f} cm "
-                  f"{r[7]:5.1f} s in {r[8]:6.1f} s {r[5]} @ {r[6]}")
-    print(f"{'content':<22} {'clips':>5} {'success':>8} {'mean cm':>8} {'held cm':>8} {'max cm':>8}")
+                  f"local {100 * r[11]:5.1f} cm {r[7]:5.1f} s in {r[8]:6.1f} s {r[5]} @ {r[6]}")
+    print(f"{'content':<22} {'clips':>5} {'success':>8} {'mean cm':>8} {'held cm':>8} {'max cm':>8} {'local cm':>8}")
     for k in sorted(groups):
         g = groups[k]
         print(f"{k:<22} {len(g):>5} {np.mean([r[2] for r in g]):>8.2f} {100 * np.mean([r[3] for r in g]):>8.1f} "
-              f"{held_mean([r[3] for r in g], [r[2] for r in g]):>8} {100 * np.max([r[4] for r in g]):>8.1f}")
+              f"{held_mean([r[3] for r in g], [r[2] for r in g]):>8} {100 * np.max([r[4] for r in g]):>8.1f} "
+              f"{100 * np.mean([r[11] for r in g]):>8.1f}")
     print(f"{'ALL':<22} {len(rows):>5} {np.mean([r[2] for r in rows]):>8.3f} "
           f"{100 * np.mean([r[3] for r in rows]):>8.1f} {held_mean([r[3] for r in rows], [r[2] for r in rows]):>8} "
-          f"{100 * np.max([r[4] for r in rows]):>8.1f}")
+          f"{100 * np.max([r[4] for r in rows]):>8.1f} {100 * np.mean([r[11] for r in rows]):>8.1f}")
     print("(mean cm: the mean body error over all clips, failed ones up to their end; held cm: over the clips held,\n"
-          " as PHC-style evaluations also report it)")
+          " as PHC-style evaluations also report it; local cm: the error relative to the root over all clips,\n"
+          " the pose without its placement, PHC's MPJPE)")
     reasons = collections.Counter(r[5] for r in rows if not r[2])
     if reasons:
         print("failures:", dict(reasons))

@@ -9,7 +9,8 @@ Prints four tables:
 
 1. per content label: clips, success rate (no fall, mean body error under 0.5 m throughout),
    mean body position error over all clips (failed ones up to their end) and over the clips
-   held (PHC-style evaluations print both), max body position error, foot-skating ratio and
+   held (PHC-style evaluations print both), max body position error, the error relative to the
+   root (the pose without its placement, PHC's MPJPE), foot-skating ratio and
    jerk of the tracked motion against the reference's own; acrobatic clips (DeepMimic
    backflip, cartwheel, roll, ...) apart from the rest;
 2. speed: tracked seconds per wall-clock second on one core, and the ratio of a tracked
@@ -85,16 +86,20 @@ def _skating(positions: np.ndarray, feet, fps: float) -> float:
 def _row(label, results, feet, fps):
     """One table row; ``feet`` is :func:`_feet`'s (joints, heights above the floor when flat)."""
     from physmodpo_core.metrics import jerk
+    from physmodpo_core.tracking import local_body_error
 
     ok = [r.success for r in results]
     mean_err = [float(np.mean(r.diagnostics["body_pos_error"])) for r in results]
+    local = [float(np.mean(local_body_error(r.motion.positions, r.reference.positions[: r.motion.n_frames])))
+             for r in results]
     max_err = [float(np.max(r.diagnostics["body_pos_error"])) for r in results]
     skate = [_skating(r.motion.positions, feet, fps) for r in results]
     skate_ref = [_skating(r.reference.positions, feet, fps) for r in results]
     jerk_t = [jerk(r.motion.positions, fps) for r in results]
     jerk_r = [jerk(r.reference.positions[: r.motion.n_frames], fps) for r in results]
     return (f"{label:<28} {len(results):>5} {np.mean(ok):>8.2f} {100 * np.mean(mean_err):>9.1f} "
-            f"{held_mean(mean_err, ok):>8} {100 * np.max(max_err):>8.1f} {np.mean(skate):>7.3f} "
+            f"{held_mean(mean_err, ok):>8} {100 * np.max(max_err):>8.1f} {100 * np.mean(local):>8.1f} "
+            f"{np.mean(skate):>7.3f} "
             f"{np.mean(skate_ref):>7.3f} "
             f"{np.mean(jerk_t):>8.0f} {np.mean(jerk_r):>8.0f}")
 
@@ -288,7 +293,8 @@ def main(argv=None) -> int:
             acro = not wanted(label)
             groups[("acrobatic: " if acro else "") + label].append(r)
         print(f"== {tname} on {name} ==")
-        print(f"{'content':<28} {'clips':>5} {'success':>8} {'mean cm':>9} {'held cm':>8} {'max cm':>8} {'skate':>7} "
+        print(f"{'content':<28} {'clips':>5} {'success':>8} {'mean cm':>9} {'held cm':>8} {'max cm':>8} "
+              f"{'local cm':>8} {'skate':>7} "
               f"{'ref sk':>7} {'jerk':>8} {'ref jerk':>8}")
         normal = [r for k, v in groups.items() if not k.startswith("acrobatic") for r in v]
         acro = [r for k, v in groups.items() if k.startswith("acrobatic") for r in v]

@@ -27,7 +27,8 @@ from .rotations import quat_normalize
 from .types import Condition, Motion, TrackResult
 
 __all__ = ["Reference", "foot_contacts_from_reference", "FailureMonitor", "assemble_result",
-           "body_position_error", "gaussian_smooth", "SMOOTH_EDGES", "TimeCache", "interpolation_point"]
+           "body_position_error", "local_body_error", "gaussian_smooth", "SMOOTH_EDGES", "TimeCache",
+           "interpolation_point"]
 
 
 #: the ways :func:`gaussian_smooth` pads the ends of a signal
@@ -220,6 +221,16 @@ def body_position_error(sim_positions: np.ndarray, ref_positions: np.ndarray) ->
     """Per-frame mean over bodies of the global position error (PHC style), metres."""
     d = np.asarray(sim_positions) - np.asarray(ref_positions)
     return np.sqrt(np.add.reduce(d * d, axis=-1)).mean(-1)  # np.linalg.norm(d, axis=-1), without its overhead
+
+
+def local_body_error(sim_positions: np.ndarray, ref_positions: np.ndarray, root: int = 0) -> np.ndarray:
+    """Per-frame mean over bodies of the position error relative to the root body (``root``), metres:
+    the pose's error without the body's global placement (PHC's MPJPE beside the global error of
+    :func:`body_position_error`). A body that follows the pose but drifts has a small local error."""
+    sim = np.asarray(sim_positions, dtype=np.float64)
+    ref = np.asarray(ref_positions, dtype=np.float64)
+    d = (sim - sim[..., root:root + 1, :]) - (ref - ref[..., root:root + 1, :])
+    return np.sqrt(np.add.reduce(d * d, axis=-1)).mean(-1)
 
 
 #: a state diverged when a generalised speed exceeds this (m/s or rad/s) ...

@@ -48,8 +48,10 @@ def test_quick_eval_prints_the_table_and_refuses_bad_embodiment_params():
     assert re.search(r"^ALL\s+2\s+", r.stdout, re.M)
     # the mean error over all clips and over the clips held: the same where both bows are held
     assert "held cm" in r.stdout.splitlines()[0]
-    _, clips, success, mean, held, _ = next(line for line in r.stdout.splitlines() if line.startswith("ALL")).split()
+    _, clips, success, mean, held, _, local = next(line for line in r.stdout.splitlines()
+                                                   if line.startswith("ALL")).split()
     assert float(success) == 1.0 and held == mean
+    assert 0.0 < float(local) < 5.0  # (a bow's pose, within a few cm)
     assert re.search(r"cost [0-9.]+x the simulator's own time", r.stdout)
     bad = _run("quick_eval.py", "--only", "bow", "--emb-set", "no_such_param=1")
     assert bad.returncode != 0

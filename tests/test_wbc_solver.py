@@ -551,3 +551,23 @@ def test_compiled_interpolation_gives_the_references_values():
         assert bodies._compiled
         for t in times:
             assert all(np.array_equal(a, b) for a, b in zip(bodies.at(t), numpy_path.at(t)))
+
+
+def test_the_local_error_leaves_the_placement_out():
+    """``local_body_error`` measures the pose relative to the root: a copy of the reference moved as a
+    whole has the global error of the move and no local error; a limb bent away adds to both."""
+    from physmodpo_core.tracking import body_position_error, local_body_error
+
+    rng = np.random.default_rng(0)
+    ref = rng.normal(size=(5, 24, 3))
+    moved = ref + np.array([0.3, -0.4, 0.0])
+    assert np.allclose(body_position_error(moved, ref), 0.5)
+    assert np.allclose(local_body_error(moved, ref), 0.0, atol=1e-12)
+    bent = moved.copy()
+    bent[:, 7] += (0.0, 0.0, 0.24)  # one body of 24 is 24 cm off: 1 cm on the mean
+    assert np.allclose(local_body_error(bent, ref), 0.01)
+    assert np.all(body_position_error(bent, ref) > 0.5)
+    assert np.allclose(local_body_error(ref, ref), 0.0) and local_body_error(ref[0], ref[0]).shape == ()
+    # relative to another body: seen from the bent one, each of the 23 others is 24 cm off
+    assert np.allclose(local_body_error(moved, ref, root=7), 0.0, atol=1e-12)
+    assert np.allclose(local_body_error(bent, ref, root=7), 0.24 * 23 / 24)
