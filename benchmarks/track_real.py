@@ -99,8 +99,7 @@ def _row(label, results, feet, fps):
     jerk_r = [jerk(r.reference.positions[: r.motion.n_frames], fps) for r in results]
     return (f"{label:<28} {len(results):>5} {np.mean(ok):>8.2f} {100 * np.mean(mean_err):>9.1f} "
             f"{held_mean(mean_err, ok):>8} {100 * np.max(max_err):>8.1f} {100 * np.mean(local):>8.1f} "
-            f"{np.mean(skate):>7.3f} "
-            f"{np.mean(skate_ref):>7.3f} "
+            f"{np.mean(skate):>7.3f} {np.mean(skate_ref):>7.3f} "
             f"{np.mean(jerk_t):>8.0f} {np.mean(jerk_r):>8.0f}")
 
 
@@ -294,8 +293,7 @@ def main(argv=None) -> int:
             groups[("acrobatic: " if acro else "") + label].append(r)
         print(f"== {tname} on {name} ==")
         print(f"{'content':<28} {'clips':>5} {'success':>8} {'mean cm':>9} {'held cm':>8} {'max cm':>8} "
-              f"{'local cm':>8} {'skate':>7} "
-              f"{'ref sk':>7} {'jerk':>8} {'ref jerk':>8}")
+              f"{'local cm':>8} {'skate':>7} {'ref sk':>7} {'jerk':>8} {'ref jerk':>8}")
         normal = [r for k, v in groups.items() if not k.startswith("acrobatic") for r in v]
         acro = [r for k, v in groups.items() if k.startswith("acrobatic") for r in v]
         for label in sorted(groups):

@@ -229,8 +229,7 @@ def local_body_error(sim_positions: np.ndarray, ref_positions: np.ndarray, root:
     :func:`body_position_error`). A body that follows the pose but drifts has a small local error."""
     sim = np.asarray(sim_positions, dtype=np.float64)
     ref = np.asarray(ref_positions, dtype=np.float64)
-    d = (sim - sim[..., root:root + 1, :]) - (ref - ref[..., root:root + 1, :])
-    return np.sqrt(np.add.reduce(d * d, axis=-1)).mean(-1)
+    return body_position_error(sim - sim[..., root:root + 1, :], ref - ref[..., root:root + 1, :])
 
 
 #: a state diverged when a generalised speed exceeds this (m/s or rad/s) ...
