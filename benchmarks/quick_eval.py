@@ -98,7 +98,8 @@ def _work(job):
     local = local_body_error(r.motion.positions, ref.positions[: r.motion.n_frames])
     return (i, str(m.meta.get("content", "?")), bool(r.success), float(np.mean(err)), float(np.max(err)),
             r.failure_reason, int(r.failure_frame), r.motion.n_frames / m.fps, wall, m.name,
-            float(r.info.get("physics_seconds", 0.0)), float(np.mean(local)))
+            float(r.info.get("physics_seconds", 0.0)), float(np.mean(local)),
+            float(np.mean(r.diagnostics.get("angmom_error", [0.0]))))
 
 
 def main(argv=None) -> int:
@@ -147,7 +148,7 @@ def main(argv=None) -> int:
         groups[r[1]].append(r)
         if args.verbose:
             print(f"  {r[9]:<48} {'ok ' if r[2] else 'FAIL'} mean {100 * r[3]:5.1f} cm max {100 * r[4]:5.1f} cm "
-                  f"local {100 * r[11]:5.1f} cm {r[7]:5.1f} s in {r[8]:6.1f} s {r[5]} @ {r[6]}")
+                  f"local {100 * r[11]:5.1f} cm L {r[12]:5.2f} {r[7]:5.1f} s in {r[8]:6.1f} s {r[5]} @ {r[6]}")
     print(f"{'content':<22} {'clips':>5} {'success':>8} {'mean cm':>8} {'held cm':>8} {'max cm':>8} {'local cm':>8}")
     for k in sorted(groups):
         g = groups[k]
@@ -159,7 +160,8 @@ def main(argv=None) -> int:
           f"{100 * np.max([r[4] for r in rows]):>8.1f} {100 * np.mean([r[11] for r in rows]):>8.1f}")
     print("(mean cm: the mean body error over all clips, failed ones up to their end; held cm: over the clips held,\n"
           " as PHC-style evaluations also report it; local cm: the error relative to the root over all clips,\n"
-          " the pose without its placement, PHC's MPJPE)")
+          " the pose without its placement, PHC's MPJPE; L on --verbose lines: the mean distance of the body's angular\n"
+          " momentum about its centre of mass from the reference's, kg m^2/s)")
     reasons = collections.Counter(r[5] for r in rows if not r[2])
     if reasons:
         print("failures:", dict(reasons))

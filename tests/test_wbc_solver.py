@@ -571,3 +571,24 @@ def test_the_local_error_leaves_the_placement_out():
     # relative to another body: seen from the bent one, each of the 23 others is 24 cm off
     assert np.allclose(local_body_error(moved, ref, root=7), 0.0, atol=1e-12)
     assert np.allclose(local_body_error(bent, ref, root=7), 0.24 * 23 / 24)
+
+
+def test_angmom_error_is_the_bodys_angular_momentum_against_the_references():
+    """``diagnostics["angmom_error"]`` is, per frame, how far the body's angular momentum about its
+    centre of mass is from the cleaned reference's (kg m^2/s). A waving body follows its reference's
+    closely; a run, tracked reactively, takes off with far more than the capture has (the reference
+    asks for moments its planted toes cannot give): the error there is tens of times larger."""
+    from physmodpo_core.data.dataset import load_default
+
+    reg = get_registry()
+    emb = reg.create("embodiment", "smpl", {})
+    clips = {m.name: m for m in load_default("test")}
+    tracker = reg.create("tracker", "mujoco-wbc", {})
+    wave = tracker.track(clips["dataset-2_wave-both-hands_elderly_014"].slice(0, 30), emb)
+    run = tracker.track(clips["dataset-2_run_active_014"].slice(0, 12), emb)
+    e_wave = np.asarray(wave.diagnostics["angmom_error"])
+    e_run = np.asarray(run.diagnostics["angmom_error"])
+    assert len(e_wave) == wave.motion.n_frames and len(e_run) == run.motion.n_frames
+    assert e_wave[0] < 1e-6 and e_run[0] < 1e-6  # both start from the reference's own state
+    assert e_wave.max() < 1.0
+    assert e_run[6:].max() > 5.0 and e_run.max() > 20 * e_wave.max()

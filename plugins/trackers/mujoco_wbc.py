@@ -305,8 +305,11 @@ class _Episode:
         self._foot_orientation = None  # the reference feet's rotations and angular velocities, when first needed
         self.com_ref = self.angmom_ref = None
         self.support_d = np.zeros((reference.n_frames, 2))  # the root and CoM targets' shift (support_shift)
+        # the cleaned reference's angular momentum about its centre of mass, per frame (kg m^2/s): the
+        # balance task's reference, and what the body's own is compared with (``angmom_error``)
+        com, ang = self._reference_centroidal(scratch)
+        self.angmom_frames = ang
         if params.balance:
-            com, ang = self._reference_centroidal(scratch)
             if params.support_shift:
                 # the root and centre-of-mass targets move together (the joint and swing-foot targets
                 # do not): where the reference's zero-moment point leaves its planted soles
@@ -1076,7 +1079,8 @@ class MujocoWBC:
             n_frames = reference.n_frames
             duration = (n_frames - 1) / reference.fps
             frames_q = []
-            diag = {"wrench_residual": [], "torque_saturation": [], "contacts": [], "sim_body_error": []}
+            diag = {"wrench_residual": [], "torque_saturation": [], "contacts": [], "sim_body_error": [],
+                    "angmom_error": []}
             next_frame, step, solve_time, last = 0, 0, 0.0, {}
             shift = np.zeros(4)
             while True:
@@ -1091,6 +1095,9 @@ class MujocoWBC:
                     diag["wrench_residual"].append(last.get("wrench_residual", 0.0))
                     diag["torque_saturation"].append(last.get("torque_saturation", 0.0))
                     diag["contacts"].append(last.get("n_contacts", 0))
+                    mujoco.mj_subtreeVel(model, data)  # (an output only: nothing the controller reads)
+                    diag["angmom_error"].append(float(np.linalg.norm(data.subtree_angmom[1]
+                                                                     - ep.angmom_frames[next_frame])))
                     next_frame += 1
                     if next_frame >= n_frames:
                         break
