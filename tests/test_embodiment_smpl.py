@@ -340,6 +340,31 @@ def test_collapse_and_rest_pybullet(emb, pb):
     assert min([c[8] for c in contacts] + [0.0]) > -0.02
 
 
+def _crossed_leg_contacts(emb, client) -> int:
+    """Contacts between the left and the right leg in PyBullet, both thighs turned in by 0.2 rad
+    (the thighs then 8 cm into each other, the knees 10)."""
+    body = emb.load_pybullet(client)
+    q = emb.rest_qpos()
+    names = list(emb.joint_names)
+    q[7 + names.index("left_hip_x")], q[7 + names.index("right_hip_x")] = -0.2, 0.2
+    emb.pybullet_set_qpos(client, body, q)
+    p.performCollisionDetection(physicsClientId=client)
+    links = emb.pybullet_link_indices(client, body)
+    left = {links[f"left_{j}"] for j in ("hip", "knee", "ankle", "foot")}
+    right = {links[f"right_{j}"] for j in ("hip", "knee", "ankle", "foot")}
+    return sum(1 for c in p.getContactPoints(bodyA=body, bodyB=body, physicsClientId=client)
+               if {c[3], c[4]} & left and {c[3], c[4]} & right)
+
+
+def test_pybullet_legs_pass_through_each_other_unless_kept_hard(pb):
+    """PyBullet cannot soften a pair of links as MuJoCo does (``leg_contact_depth``): there the legs
+    do not collide with each other by default, and collide hard with ``pybullet_leg_contacts`` or a
+    zero ``leg_contact_depth``."""
+    assert _crossed_leg_contacts(SMPLEmbodiment(SMPLParams()), pb) == 0
+    assert _crossed_leg_contacts(SMPLEmbodiment(SMPLParams(pybullet_leg_contacts=True)), pb) >= 4
+    assert _crossed_leg_contacts(SMPLEmbodiment(SMPLParams(leg_contact_depth=0.0)), pb) >= 4
+
+
 def _pressed_legs(depth: float, torque: float) -> float:
     """Deepest left-right leg penetration (m) over 1 s of both hips adducting at ``torque``, no gravity."""
     emb = SMPLEmbodiment(SMPLParams(leg_contact_depth=depth))

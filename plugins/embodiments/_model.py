@@ -95,7 +95,8 @@ class BodyModel:
     root_height: float
     exclude: tuple[tuple[str, str], ...] = ()
     #: body pairs whose contacts yield like flesh (MuJoCo ``<pair>`` with ``soft_solimp`` in place
-    #: of the default contact; simulators without per-pair softness keep them hard)
+    #: of the default contact; PyBullet, which cannot soften a pair, lets them pass through each other
+    #: unless told to keep them hard, see ``_urdf_builder.load_into_pybullet``)
     soft_pairs: tuple[tuple[str, str], ...] = ()
     soft_solimp: tuple[float, ...] = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default
     rgba: tuple[float, float, float, float] = (0.8, 0.6, 0.5, 1.0)

@@ -209,7 +209,7 @@ class PyBulletLayout:
 
 def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *, floor: bool = True,
                        configure_world: bool = True, self_collision: bool = True,
-                       rotors: dict | None = None) -> tuple[int, PyBulletLayout]:
+                       rotors: dict | None = None, soft_pairs_collide: bool = False) -> tuple[int, PyBulletLayout]:
     """Load ``model`` into PyBullet client ``client``; returns ``(body id, layout)``.
 
     The body starts in the rest pose at ``model.root_height``. Default velocity
@@ -218,7 +218,9 @@ def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *,
     is added; with ``configure_world`` gravity is -9.81 and the time step is
     ``model.timestep``. Friction: PyBullet multiplies the two surfaces'
     coefficients, so floor and links each get ``sqrt(model.friction)``. ``rotors``: see
-    :func:`build_urdf`.
+    :func:`build_urdf`. PyBullet cannot soften the contacts of one pair of links, so the
+    model's ``soft_pairs`` do not collide at all unless ``soft_pairs_collide`` (then they are
+    hard, like every other contact).
     """
     import pybullet as p
 
@@ -251,7 +253,8 @@ def load_into_pybullet(client: int, model: BodyModel, hinge_order: list[str], *,
                                 physicsClientId=client)
     if self_collision:
         name_to_link = {l.name: li for l, li in zip(model.links, link_indices)}
-        for a, b in model.exclude:
+        free = () if soft_pairs_collide else tuple(model.soft_pairs)
+        for a, b in tuple(model.exclude) + free:
             p.setCollisionFilterPair(body, body, name_to_link[a], name_to_link[b], 0, physicsClientId=client)
     floor_id = setup_world(client, mu, model.timestep, floor=floor, configure_world=configure_world)
     layout = PyBulletLayout(layout.joint_indices, layout.link_indices, layout.base_inertial_pos,

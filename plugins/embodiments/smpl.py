@@ -40,8 +40,12 @@ Model (one rigid body per SMPL joint, named after it; the pelvis is the root)
   test clips put them into each other on half their frames, on 23% by more than 1 cm
   and by up to 10 cm, and a hard contact's first impulse stopped a running
   clip's swinging leg within a frame. Hip adduction at the full 300 N m on both
-  sides presses them 10 cm into each other, not through. PyBullet has no per-pair
-  softness and keeps these contacts hard.
+  sides presses them 10 cm into each other, not through. PyBullet cannot soften one
+  pair of links, so there the two legs pass through each other
+  (``pybullet_leg_contacts`` keeps them hard instead): nearer to MuJoCo's flesh, whose
+  force stays under 5% of a hard contact's to 4 cm, than hard contacts are. With hard
+  ones, which push a swinging foot off the other leg, PyBullet held 20 of the 44 test
+  clips reactively and 2 of the 15 walks; with none, 25 and 6 (MuJoCo: 33 and 13).
 * **PyBullet.** :meth:`SMPLEmbodiment.load_pybullet` loads the same model
   from a generated URDF (three revolute joints per SMPL joint with 1 g dummy
   links between them), in MuJoCo's qpos layout through
@@ -79,6 +83,9 @@ class SMPLParams:
         limit_margin: radians added at both ends of every joint range.
         leg_contact_depth: contacts between the two legs yield like flesh until this much
             penetration, m (MuJoCo; 0 = hard, like every other contact). See the module docstring.
+        pybullet_leg_contacts: in PyBullet, which cannot soften them, the two legs' links collide
+            with each other (as hard contacts) only when this is set or ``leg_contact_depth`` is 0;
+            by default they pass through each other there. See the module docstring.
         pybullet_rotors: comma-separated joints (``ankle`` for both sides, or ``left_ankle``) whose
             hinges get rotors in PyBullet in place of the armature it lacks ("" = none; see
             :mod:`._urdf_builder`). The distal links (0.1 to 1.4 kg) need it most: without it, in
@@ -94,6 +101,7 @@ class SMPLParams:
     timestep: float = 0.002
     limit_margin: float = 0.0
     leg_contact_depth: float = 0.1
+    pybullet_leg_contacts: bool = False
     pybullet_rotors: str = "ankle,foot,wrist,hand"
 
     def __post_init__(self):
@@ -365,7 +373,8 @@ class SMPLEmbodiment(PyBulletAccess):
         from ._urdf_builder import load_into_pybullet
 
         body, layout = load_into_pybullet(client, self.model, list(self.joint_names), floor=floor,
-                                          configure_world=configure_world, rotors=self.pybullet_rotor_inertias)
+                                          configure_world=configure_world, rotors=self.pybullet_rotor_inertias,
+                                          soft_pairs_collide=self.params.pybullet_leg_contacts)
         self._pb_layouts[(client, body)] = layout
         return body
 

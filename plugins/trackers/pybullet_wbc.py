@@ -48,7 +48,10 @@ class PyBulletWBCParams(WBCParams):
 
     At MuJoCo's 15 rad/s, PyBullet's contact impulses between the SMPL legs' overlapping capsules
     tipped guide_feminine_001 over within 4 frames (and the test clips' success fell from 0.41 to
-    0.39); at 10 rad/s it stands. Everything else is shared, so a spec still swaps the simulator alone.
+    0.39); at 10 rad/s it stands. Since the legs pass through each other in PyBullet
+    (``SMPLParams.pybullet_leg_contacts``), 15 rad/s holds 26 of the test clips reactively and
+    10 rad/s 25, a single clip, so it stays 10. Everything else is shared, so a spec still
+    swaps the simulator alone.
     """
 
     foot_freq: float = 10.0
