@@ -58,11 +58,13 @@ def test_the_rotors_hold_a_walk_that_fell_without_them():
     """walk-left_old_001: without the rotors that stand in for the armature on the distal links, the
     PyBullet body falls within its first 2 s (at frame 29 of this slice, 47 of the whole clip: PyBullet
     amplifies the rounding-level differences the slice's end makes); with them it walks them (and the
-    whole clip)."""
+    whole clip). That is at 10 constraint-solver iterations, the default when the rotors came; at
+    PyBullet's 50, the default now, the bare body walks this slice too (over the 44 test clips the
+    rotors still hold 30 reactively against 19)."""
     from physmodpo_core.data.dataset import load_default
 
     clip = next(m for m in load_default("test") if m.name.startswith("dataset-1_walk-left_old_001")).slice(0, 61)
-    tracker = get_registry().create("tracker", "pybullet-wbc", {})
+    tracker = get_registry().create("tracker", "pybullet-wbc", {"pb_solver_iterations": 10})
     bare = tracker.track(clip, get_registry().create("embodiment", "smpl", {"pybullet_rotors": ""}))
     assert not bare.success and bare.failure_frame < 55, (bare.failure_reason, bare.failure_frame)
     r = tracker.track(clip, get_registry().create("embodiment", "smpl", {}))

@@ -45,7 +45,8 @@ Model (one rigid body per SMPL joint, named after it; the pelvis is the root)
   (``pybullet_leg_contacts`` keeps them hard instead): nearer to MuJoCo's flesh, whose
   force stays under 5% of a hard contact's to 4 cm, than hard contacts are. With hard
   ones, which push a swinging foot off the other leg, PyBullet held 20 of the 44 test
-  clips reactively and 2 of the 15 walks; with none, 25 and 6 (MuJoCo: 33 and 13).
+  clips reactively and 2 of the 15 walks; with none, 25 and 6 (at 10 solver iterations;
+  at 50, the default now, 30 and 10; MuJoCo: 33 and 13).
 * **PyBullet.** :meth:`SMPLEmbodiment.load_pybullet` loads the same model
   from a generated URDF (three revolute joints per SMPL joint with 1 g dummy
   links between them), in MuJoCo's qpos layout through

@@ -103,7 +103,10 @@ class WBCParams:
     lookahead_physics_hz: int = 0  #: ... the rollouts' physics rate, Hz, as a whole number of steps per control step, at most physics_hz (0 = physics_hz)
     lookahead_continue: float = 1e-6  #: ... the kept plan's rollout is continued, not rolled out anew, while the state it predicted matches the body's to this (m and rad, velocities times the control interval; 0 = off)
     pb_motor_share: float = 0.05  #: PyBullet: share of each torque limit for a velocity motor holding the predicted joint velocity between control steps (0 = torque only)
-    pb_solver_iterations: int = 10  #: PyBullet: constraint solver iterations per step
+    # (PyBullet's own default. Reactively on the 44 test clips SMPL held 25 at 6.4 cm with 10 iterations
+    # (which once held as many clips as 50 at less cost), 29 at 5.3 cm with 25 and 30 at 4.8 cm with 50,
+    # in 1.3 times the time of 10; the G1 24 with 10 and 50, the H1 21 and 20, at the same speed)
+    pb_solver_iterations: int = 50  #: PyBullet: constraint solver iterations per step
     # (support_shift on the 44 test clips, off -> on: reactively SMPL 31 -> 33, G1 22 -> 25, H1 19 -> 20,
     # pybullet-wbc 20 -> 20; with lookahead at seeds 0 / 1 SMPL 43 / 42 -> 43 / 42 (DeepMimic's 7: 4 / 4 -> 5 / 5),
     # H1 (8 samples) 37 / 38 -> 39 / 39, G1 (12 samples) 42 / 41 -> 41 / 42; the shift needs ``balance``)

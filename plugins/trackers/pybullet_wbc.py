@@ -49,8 +49,8 @@ class PyBulletWBCParams(WBCParams):
     At MuJoCo's 15 rad/s, PyBullet's contact impulses between the SMPL legs' overlapping capsules
     tipped guide_feminine_001 over within 4 frames (and the test clips' success fell from 0.41 to
     0.39); at 10 rad/s it stands. Since the legs pass through each other in PyBullet
-    (``SMPLParams.pybullet_leg_contacts``), 15 rad/s holds 26 of the test clips reactively and
-    10 rad/s 25, a single clip, so it stays 10. Everything else is shared, so a spec still
+    (``SMPLParams.pybullet_leg_contacts``), 15 rad/s held 26 of the test clips reactively and
+    10 rad/s 25 (at 10 solver iterations), so it stays 10. Everything else is shared, so a spec still
     swaps the simulator alone.
     """
 
@@ -60,7 +60,7 @@ class PyBulletWBCParams(WBCParams):
 class _PyBulletPlant:
     """PyBullet as the plant; MuJoCo data as the controller's synchronised view of it."""
 
-    def __init__(self, embodiment, model, physics_hz: int, motor_share: float = 0.05, solver_iterations: int = 10):
+    def __init__(self, embodiment, model, physics_hz: int, motor_share: float = 0.05, solver_iterations: int = 50):
         import pybullet as p
 
         self.p = p
