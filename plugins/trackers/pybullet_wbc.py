@@ -60,7 +60,8 @@ class PyBulletWBCParams(WBCParams):
 class _PyBulletPlant:
     """PyBullet as the plant; MuJoCo data as the controller's synchronised view of it."""
 
-    def __init__(self, embodiment, model, physics_hz: int, motor_share: float = 0.05, solver_iterations: int = 50):
+    def __init__(self, embodiment, model, physics_hz: int, motor_share: float, solver_iterations: int):
+        # (motor_share and solver_iterations: the params pb_motor_share and pb_solver_iterations)
         import pybullet as p
 
         self.p = p
