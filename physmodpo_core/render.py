@@ -24,7 +24,9 @@ def side_by_side_mjcf(mjcf: str, n: int, colors: Sequence[str] | None = None) ->
     """An MJCF with ``n`` copies of the body of ``mjcf`` (prefixed ``c0_``, ``c1_`` ...), no actuators.
 
     Copies are tinted differently (``colors``: one ``"r g b a"`` per copy, default a fixed
-    palette) and do not collide with each other.
+    palette) and do not collide with each other. Default classes stay (a robot's geoms take their
+    sizes from them); a light or camera that targets a body of the model targets that body in the
+    first copy (in its own copy where it is inside one).
     """
     palette = list(colors) if colors else _COLORS
     import xml.etree.ElementTree as ET
@@ -37,18 +39,22 @@ def side_by_side_mjcf(mjcf: str, n: int, colors: Sequence[str] | None = None) ->
             root.remove(el)
     for b in bodies:
         world.remove(b)
+    for el in world.iter():  # what stays in the world (lights, cameras) looks at the first copy
+        if el.tag in ("light", "camera") and "target" in el.attrib:
+            el.attrib["target"] = f"c0_{el.attrib['target']}"
     for i in range(n):
         for b in bodies:
             copy = ET.fromstring(ET.tostring(b))
             for el in copy.iter():
                 if "name" in el.attrib:
                     el.attrib["name"] = f"c{i}_{el.attrib['name']}"
+                if el.tag in ("light", "camera") and "target" in el.attrib:
+                    el.attrib["target"] = f"c{i}_{el.attrib['target']}"
                 if el.tag == "geom":
                     el.attrib["rgba"] = palette[i % len(palette)]
                     el.attrib["contype"] = "0"
                     el.attrib["conaffinity"] = "0"
-                for key in ("material", "class"):
-                    el.attrib.pop(key, None)
+                    el.attrib.pop("material", None)  # (a material's colour would hide the tint)
             world.append(copy)
     return ET.tostring(root, encoding="unicode")
 

@@ -61,14 +61,18 @@ def test_render_a_result(tracked, cli_env, tmp_path, layout, suffix):
     assert frames.shape[0] == (n if suffix == ".mp4" else (n + 1) // 2)
 
 
-def test_render_a_motion_clip(cli_env, tmp_path):
+@pytest.mark.parametrize("embodiment", ["smpl", "unitree-g1", "unitree-h1"])
+def test_render_a_motion_clip(cli_env, tmp_path, embodiment):
+    """The robots' MJCF take their geoms' sizes from default classes, and the H1's light targets
+    its torso: the side-by-side copies keep both working."""
     import imageio.v3 as iio
 
     dest = tmp_path / "clip.mp4"
     r = run("render", "default", "--clip", "0", "--max-frames", "8", "--out", str(dest), "--width", "64",
-            "--height", "48", env=cli_env)
+            "--height", "48", "--embodiment", embodiment, env=cli_env)
     assert r.returncode == 0, r.stderr
-    assert iio.imread(dest).shape[0] == 8
+    frames = iio.imread(dest)
+    assert frames.shape[0] == 8 and frames.std() > 1.0  # a picture, not a blank
 
 
 @pytest.mark.parametrize("args,needle", [
