@@ -194,6 +194,7 @@ def track(
                "success_rate": n_ok / len(rows), "wall_seconds": elapsed,
                "mean_body_error_cm": float(sum(r["mean_body_error_cm"] for r in rows) / len(rows)),
                "rows": rows, "videos": []}
+    _write_json(out / "summary.json", summary)  # before the videos: a failed rendering loses no result
     if video:
         from physmodpo_core.render import render_motions
 
@@ -201,9 +202,13 @@ def track(
         vdir.mkdir(exist_ok=True)
         for i, r in enumerate(results[:video]):
             path = vdir / f"{Path(rows[i]['file']).stem}.mp4"
-            render_motions(emb, [r.reference, r.motion], path, width=320, height=240)
+            try:
+                render_motions(emb, [r.reference, r.motion], path, width=320, height=240)
+            except Exception as e:
+                raise CLIError(f"rendering {path.name} failed ({e}); the results and summary.json "
+                               f"are in {out}") from e
             summary["videos"].append(str(path))
-    _write_json(out / "summary.json", summary)
+            _write_json(out / "summary.json", summary)
     typer.echo(f"{len(rows)} clips, {n_ok} tracked to the end ({100 * n_ok / len(rows):.0f}%), "
                f"{elapsed:.1f} s with {workers} worker(s) -> {out}")
 
