@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
+from pathlib import Path
 
 import typer
 
@@ -39,3 +40,50 @@ def domain_errors(fn):
             sys.exit(130)
 
     return wrapper
+
+
+def first_line(e: Exception) -> str:
+    """The first line of an exception's message (its type's name where it has none)."""
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
+
+
+def load_motion_inputs(inputs: list[str], split: str | None, bvh_map: str = "bandai") -> list:
+    """Motions from dataset files, BVH files (fitted to SMPL with the joint map ``bvh_map``) and
+    ``default``, in input order; a bad input is a :class:`CLIError`."""
+    from physmodpo_core.data.dataset import load_default, load_motions
+
+    if not inputs:
+        raise CLIError("no inputs: give motion files (.npz, .bvh) or 'default'")
+    groups: list[list] = []
+    bvh: list[tuple[int, dict]] = []
+    for item in inputs:
+        if item == "default":
+            groups.append(load_default(split=split))
+            continue
+        path = Path(item)
+        if not path.is_file():
+            raise CLIError(f"{item}: no such file")
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            try:
+                groups.append(load_motions(path, split=split))
+            except (OSError, KeyError, ValueError) as e:
+                raise CLIError(f"{item}: cannot read motions ({first_line(e)})") from None
+        elif suffix == ".bvh":
+            from physmodpo_core.data.joint_maps import bvh_targets
+
+            try:
+                clip = bvh_targets(path, bvh_map)
+            except (OSError, KeyError, ValueError, IndexError) as e:
+                raise CLIError(f"{item}: cannot read BVH ({first_line(e)})") from None
+            bvh.append((len(groups), clip))
+            groups.append([])
+        else:
+            raise CLIError(f"{item}: not a motion file (.npz dataset or .bvh)")
+    if bvh:
+        from physmodpo_core.data.retarget import retarget_many
+
+        fitted = retarget_many([c for _, c in bvh])
+        for (g, _), (motion, _report) in zip(bvh, fitted):
+            groups[g].append(motion)
+    return [m for g in groups for m in g]

@@ -1,7 +1,8 @@
 """``physmodpo retarget``: SMPL motions -> Unitree G1 / H1 joint trajectories (CSV and/or npz).
 
-Inputs are physmodpo motion datasets (``.npz`` written by ``physmodpo data``)
-or ``default`` for the embedded set (``--split``, ``--limit`` select clips).
+Inputs are physmodpo motion datasets (``.npz`` written by ``physmodpo data``), BVH files
+(fitted to SMPL first, with the joint map ``--bvh-map``, as ``physmodpo track`` does) or
+``default`` for the embedded set (``--split``, ``--limit`` select clips).
 Each clip is retargeted by keypoint IK (:mod:`physmodpo_plugins.embodiments.retarget_ik`)
 and written to ``OUT/<clip>.csv`` / ``OUT/<clip>.npz`` atomically. A table
 reports frames, mean keypoint error (cm), joint-limit hits and seconds per clip.
@@ -16,30 +17,10 @@ from typing import Annotated, List, Optional
 
 import typer
 
-from physmodpo_cli.common import CLIError, domain_errors
+from physmodpo_cli.common import CLIError, domain_errors, load_motion_inputs
 
 ROBOTS = ("unitree-g1", "unitree-h1")
 FORMATS = ("csv", "npz", "both")
-
-
-def _load(inputs: list[str], split: Optional[str]):
-    from physmodpo_core.data.dataset import load_default, load_motions
-
-    motions = []
-    for item in inputs:
-        if item == "default":
-            motions.extend(load_default(split=split))
-            continue
-        path = Path(item)
-        if not path.exists():
-            raise CLIError(f"{item}: no such file")
-        if path.suffix != ".npz":
-            raise CLIError(f"{item}: not a physmodpo motion dataset (.npz)")
-        try:
-            motions.extend(load_motions(path, split=split))
-        except (OSError, KeyError, ValueError) as e:
-            raise CLIError(f"{item}: cannot read motions ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
-    return motions
 
 
 def _safe_name(name: str, k: int) -> str:
@@ -49,12 +30,13 @@ def _safe_name(name: str, k: int) -> str:
 
 @domain_errors
 def retarget(
-    inputs: Annotated[List[str], typer.Argument(help="Motion datasets (.npz), or 'default' for the embedded set.")],
+    inputs: Annotated[List[str], typer.Argument(help="Motion datasets (.npz), BVH files, or 'default' for the embedded set.")],
     robot: Annotated[str, typer.Option("--robot", help="unitree-g1 or unitree-h1.")] = "unitree-g1",
     out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("retargeted"),
     fmt: Annotated[str, typer.Option("--format", help="csv, npz or both.")] = "both",
     split: Annotated[Optional[str], typer.Option("--split", help="Only clips of this split.")] = None,
     limit: Annotated[Optional[int], typer.Option("--limit", help="At most this many clips.")] = None,
+    bvh_map: Annotated[str, typer.Option("--bvh-map", help="Joint map for BVH inputs (bandai, cmu, MAP.yaml).")] = "bandai",
 ) -> None:
     """Retarget SMPL motions to a Unitree robot and write Unitree-style CSV / npz files."""
     if robot not in ROBOTS:
@@ -65,7 +47,7 @@ def retarget(
         raise CLIError(f"--limit must be positive, got {limit}")
     if out.exists() and not out.is_dir():
         raise CLIError(f"{out}: exists and is not a directory")
-    motions = _load(list(inputs), split)
+    motions = load_motion_inputs(list(inputs), split, bvh_map)
     if limit is not None:
         motions = motions[:limit]
     if not motions:

@@ -24,54 +24,9 @@ from typing import Annotated, List, Optional
 
 import typer
 
-from .common import CLIError, domain_errors
+from .common import CLIError, domain_errors, first_line as _first_line, load_motion_inputs
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
-
-
-def _first_line(e: Exception) -> str:
-    return str(e).splitlines()[0] if str(e) else type(e).__name__
-
-
-def _load_motions(inputs: list[str], split: Optional[str], bvh_map: str):
-    """Motions from dataset files, BVH files (fitted to SMPL) and ``default``, in input order."""
-    from physmodpo_core.data.dataset import load_default, load_motions
-
-    if not inputs:
-        raise CLIError("no inputs: give motion files (.npz, .bvh) or 'default'")
-    groups: list[list] = []
-    bvh: list[tuple[int, dict]] = []
-    for item in inputs:
-        if item == "default":
-            groups.append(load_default(split=split))
-            continue
-        path = Path(item)
-        if not path.is_file():
-            raise CLIError(f"{item}: no such file")
-        suffix = path.suffix.lower()
-        if suffix == ".npz":
-            try:
-                groups.append(load_motions(path, split=split))
-            except (OSError, KeyError, ValueError) as e:
-                raise CLIError(f"{item}: cannot read motions ({_first_line(e)})") from None
-        elif suffix == ".bvh":
-            from physmodpo_core.data.joint_maps import bvh_targets
-
-            try:
-                clip = bvh_targets(path, bvh_map)
-            except (OSError, KeyError, ValueError, IndexError) as e:
-                raise CLIError(f"{item}: cannot read BVH ({_first_line(e)})") from None
-            bvh.append((len(groups), clip))
-            groups.append([])
-        else:
-            raise CLIError(f"{item}: not a motion file (.npz dataset or .bvh)")
-    if bvh:
-        from physmodpo_core.data.retarget import retarget_many
-
-        fitted = retarget_many([c for _, c in bvh])
-        for (g, _), (motion, _report) in zip(bvh, fitted):
-            groups[g].append(motion)
-    return [m for g in groups for m in g]
 
 
 def _plugins(tracker: str, embodiment: str, spec: Optional[Path]):
@@ -152,7 +107,7 @@ def track(
     reg = get_registry()
     emb = reg.create("embodiment", e_name, e_params)
     reg.create("tracker", t_name, t_params)  # params are checked before anything is written
-    motions = _load_motions(list(inputs), split, bvh_map)
+    motions = load_motion_inputs(list(inputs), split, bvh_map)
     if limit is not None:
         motions = motions[:limit]
     if not motions:

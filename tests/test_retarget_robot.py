@@ -156,6 +156,22 @@ def test_cli_writes_files(tmp_path):
     assert np.loadtxt(csvs[0], delimiter=",").shape[1] == 26
 
 
+def test_cli_retargets_a_bvh_file(tmp_path):
+    """A BVH file is fitted to SMPL (as ``physmodpo track`` does) and then retargeted."""
+    from data_helpers import MB_NAMES, synth_bvh
+    from typer.testing import CliRunner
+
+    from physmodpo_cli.main import app
+
+    text, _ = synth_bvh(MB_NAMES, n_frames=21, fps=30.0)
+    (tmp_path / "clip.bvh").write_text(text)
+    res = CliRunner().invoke(app, ["retarget", str(tmp_path / "clip.bvh"), "--bvh-map", "cmu", "--robot",
+                                   "unitree-g1", "--out", str(tmp_path / "o"), "--format", "csv"])
+    assert res.exit_code == 0, res.output
+    rows = np.loadtxt(tmp_path / "o" / "clip.csv", delimiter=",")
+    assert rows.shape == (21, 7 + len(unitree.UnitreeG1().joint_names))
+
+
 def _com_and_support(robot, motion, frame):
     model = robot.mujoco_model()
     data = mujoco.MjData(model)
