@@ -29,28 +29,51 @@ from .common import CLIError, domain_errors, first_line as _first_line, load_mot
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
-def _plugins(tracker: str, embodiment: str, spec: Optional[Path]):
-    """(tracker name, raw params, embodiment name, raw params), validated against the registry."""
-    from physmodpo_core.params import params_to_dict, validate_params
+def _assignments(items: list[str], option: str) -> dict:
+    """``key=value`` options as a params mapping (each value read as YAML: numbers, booleans, lists)."""
+    import yaml
+
+    out = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise CLIError(f"{option} expects key=value, got {item!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(value) if value.strip() else ""
+        except yaml.YAMLError:
+            raise CLIError(f"{option} {item!r}: the value is not valid YAML") from None
+    return out
+
+
+def _plugins(tracker: Optional[str], embodiment: Optional[str], spec: Optional[Path],
+             tracker_sets: dict | None = None, embodiment_sets: dict | None = None):
+    """(tracker name, raw params, embodiment name, raw params), validated against the registry.
+
+    A spec gives both plugins and the params written for them; ``--tracker`` or ``--embodiment``
+    given beside it replaces the plugin and keeps those params (``--tracker pybullet-wbc`` on a
+    ``mujoco-wbc`` spec swaps the simulator and nothing else), and ``--set`` / ``--emb-set``
+    assignments go over them. Without a spec the defaults are ``mujoco-wbc`` on ``smpl``.
+    """
+    from physmodpo_core.params import validate_params
     from physmodpo_core.registry import get_registry
 
     reg = get_registry()
+    t_name, t_params, e_name, e_params = tracker or "mujoco-wbc", {}, embodiment or "smpl", {}
     if spec is not None:
         from physmodpo_core.spec import load_spec, resolve_spec
 
-        resolved = resolve_spec(load_spec(spec))
-        if "tracker" not in resolved.plugins:
+        parsed = load_spec(spec)
+        resolve_spec(parsed)  # the spec itself must be valid
+        if "tracker" not in parsed.slots:
             raise CLIError(f"{spec}: the spec has no tracker slot")
-        t_info, t_params = resolved.plugins["tracker"]
-        if "embodiment" in resolved.plugins:
-            e_info, e_params = resolved.plugins["embodiment"]
-        else:
-            e_info = reg.get("embodiment", embodiment)
-            e_params = validate_params(e_info.params, {}, where="--embodiment", plugin=embodiment)
-        return t_info.name, params_to_dict(t_params), e_info.name, params_to_dict(e_params)
-    reg.get("tracker", tracker)
-    reg.get("embodiment", embodiment)
-    return tracker, {}, embodiment, {}
+        t_name, t_params = tracker or parsed.slots["tracker"].name, dict(parsed.slots["tracker"].params)
+        if "embodiment" in parsed.slots:
+            e_name, e_params = embodiment or parsed.slots["embodiment"].name, dict(parsed.slots["embodiment"].params)
+    t_params.update(tracker_sets or {})
+    e_params.update(embodiment_sets or {})
+    for kind, name, params in (("tracker", t_name, t_params), ("embodiment", e_name, e_params)):
+        validate_params(reg.get(kind, name).params, params, where=f"{kind} {name}" + (f" ({spec})" if spec else ""))
+    return t_name, t_params, e_name, e_params
 
 
 def _write_json(path: Path, data) -> None:
@@ -74,9 +97,16 @@ def _row(result, wall: float) -> dict:
 @domain_errors
 def track(
     inputs: Annotated[List[str], typer.Argument(help="Motion datasets (.npz), BVH files, or 'default'.")],
-    tracker: Annotated[str, typer.Option("--tracker", help="Tracker plugin.")] = "mujoco-wbc",
-    embodiment: Annotated[str, typer.Option("--embodiment", help="Embodiment plugin.")] = "smpl",
-    spec: Annotated[Optional[Path], typer.Option("--spec", help="Take tracker (and embodiment) from a spec.")] = None,
+    tracker: Annotated[Optional[str], typer.Option(
+        "--tracker", help="Tracker plugin (default mujoco-wbc, or the spec's).")] = None,
+    embodiment: Annotated[Optional[str], typer.Option(
+        "--embodiment", help="Embodiment plugin (default smpl, or the spec's).")] = None,
+    spec: Annotated[Optional[Path], typer.Option(
+        "--spec", help="Take tracker and embodiment, with their params, from a spec (flags given beside it win).")] = None,
+    sets: Annotated[Optional[List[str]], typer.Option(
+        "--set", help="Tracker param key=value (repeatable), e.g. lookahead_samples=8.")] = None,
+    emb_sets: Annotated[Optional[List[str]], typer.Option(
+        "--emb-set", help="Embodiment param key=value (repeatable), e.g. torque_scale=2.")] = None,
     workers: Annotated[int, typer.Option("--workers", help="Worker processes (1 = in this process).")] = 1,
     out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("runs/track"),
     split: Annotated[Optional[str], typer.Option("--split", help="Only clips of this split.")] = None,
@@ -103,7 +133,8 @@ def track(
         raise CLIError(f"--max-frames must be at least 2, got {max_frames}")
     if out.exists() and not out.is_dir():
         raise CLIError(f"{out}: exists and is not a directory")
-    t_name, t_params, e_name, e_params = _plugins(tracker, embodiment, spec)
+    t_name, t_params, e_name, e_params = _plugins(tracker, embodiment, spec, _assignments(sets or [], "--set"),
+                                                  _assignments(emb_sets or [], "--emb-set"))
     reg = get_registry()
     emb = reg.create("embodiment", e_name, e_params)
     reg.create("tracker", t_name, t_params)  # params are checked before anything is written

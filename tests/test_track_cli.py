@@ -80,6 +80,9 @@ def test_render_a_motion_clip(cli_env, tmp_path, embodiment):
     (("track", "default", "--tracker", "mujoco-wbcc"), "did you mean 'mujoco-wbc'"),
     (("track", "default", "--workers", "0"), "--workers"),
     (("track", __file__), "not a motion file"),
+    (("track", "default", "--set", "no_such_param=1"), "unknown param"),
+    (("track", "default", "--set", "lookahead_samples"), "key=value"),
+    (("track", "default", "--emb-set", "torque_scale=strong"), "expected float"),
     (("render", "default", "--out", "x.avi"), ".mp4 or .gif"),
     (("render", "default", "--clip", "no-such-clip", "--out", "x.mp4"), "no such clip"),
 ])
@@ -91,3 +94,19 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(cli_env, tmp_path, args
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip().count("\n") == 0 and needle in r.stderr and r.stderr.startswith("error: ")
     assert not out.exists() and not (tmp_path / "x.mp4").exists()
+
+
+def test_flags_beside_a_spec_swap_its_plugins_and_keep_its_params(cli_env, tmp_path):
+    """``--embodiment`` and ``--tracker`` replace the spec's plugins, the params written in the spec
+    stay, and ``--set`` goes over them."""
+    from pathlib import Path
+
+    spec = Path(__file__).resolve().parents[1] / "configs" / "track-lookahead.yaml"
+    out = tmp_path / "out"
+    r = run("track", "default", "--split", "test", "--limit", "1", "--max-frames", "4", "--spec", str(spec),
+            "--embodiment", "unitree-g1", "--tracker", "pybullet-wbc", "--set", "lookahead_samples=2",
+            "--out", str(out), "--no-progress", env=cli_env)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["embodiment"] == {"name": "unitree-g1", "params": {}}
+    assert summary["tracker"] == {"name": "pybullet-wbc", "params": {"lookahead_samples": 2, "w_angmom": 10}}
