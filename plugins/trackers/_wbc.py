@@ -61,8 +61,7 @@ class WBCGains:
 
     root_freq: float = 8.0
     joint_freq: float = 12.0
-    foot_freq: float = 10.0
-    target_freq: float = 8.0
+    foot_freq: float = 10.0  #: Cartesian tasks' feedback (swing feet, orientations; a task may give its own)
     damping_ratio: float = 1.0
     w_root: float = 10.0
     w_joint: float = 1.0
@@ -283,8 +282,6 @@ class WholeBodyController:
         kc = gains.com_freq
         self.kp_c, self.kd_c = kc ** 2, 2 * gains.damping_ratio * kc
         self.mass = float(model.body_subtreemass[1])
-        kt = gains.target_freq
-        self.kp_t, self.kd_t = kt ** 2, 2 * gains.damping_ratio * kt
         self.w_diag = np.r_[np.full(6, gains.w_root), np.full(self.nv - 6, gains.w_joint)]
         self._qtmp, self._qrel = np.zeros(4), np.zeros(4)
         self._rel, self._err = np.zeros(9), np.zeros(3)
@@ -579,7 +576,8 @@ class WholeBodyController:
             contacts: :class:`Contacts`, or (body_id, world point[, height above the floor]) of each
                 contact the body may push on; a point with a positive height is accelerated down
                 onto the floor.
-            cart_tasks: (body_id, pos, vel, acc, weight) position targets.
+            cart_tasks: (body_id, pos, vel, acc, weight[, feedback frequency, rad/s]) position targets
+                (without a frequency, the feet's).
             orient_tasks: (body_id, world rotation (3, 3), world angular velocity, weight) targets.
             joint_weight: optional (nv,) weights replacing the default task weighting.
             com_ref: optional (pos, vel, acc, angular momentum, its rate) of the reference's centre
@@ -632,9 +630,12 @@ class WholeBodyController:
         nv = self.nv
         rows = []
         g_extra = np.zeros(nv)
-        for body, pos, vel, acc, weight in cart_tasks:
+        for task in cart_tasks:
+            body, pos, vel, acc, weight = task[:5]
+            # a sixth entry is the task's own feedback frequency (rad/s), else the feet's
+            kp, kd = (self.kp_f, self.kd_f) if len(task) < 6 else (task[5] ** 2, 2 * self.g.damping_ratio * task[5])
             J, jdv = self._body_jac(data, body, data.xpos[body], rot=False)
-            r = acc + self.kp_f * (pos - data.xpos[body]) + self.kd_f * (vel - J @ data.qvel) - jdv
+            r = acc + kp * (pos - data.xpos[body]) + kd * (vel - J @ data.qvel) - jdv
             rows.append(np.sqrt(weight) * J)
             g_extra += weight * J.T @ r
         for body, rot, omega, weight in orient_tasks:

@@ -40,6 +40,9 @@ from physmodpo_core import hookimpl
 
 __all__ = ["WBCParams", "MujocoWBC", "prepare_model", "reference_wrench_residual"]
 
+#: masked mode: controlled frames at most this far apart are joined by a moving target, s
+TARGET_BRIDGE_S = 0.34
+
 
 @dataclass(frozen=True)
 class WBCParams:
@@ -52,7 +55,11 @@ class WBCParams:
     root_freq: float = 8.0  #: root feedback natural frequency, rad/s
     joint_freq: float = 12.0
     foot_freq: float = 15.0  #: swing-foot task (was 10 while the swinging legs' joints kept their full weight)
-    target_freq: float = 8.0  #: masked mode: controlled-target feedback
+    # (15 is what the targets had while every Cartesian task took the feet's gains; with the targets
+    # moving between their controlled frames, on 6 test clips with the pelvis and the left wrist
+    # controlled on 25% of the frames, 15 followed them to 1.8 cm in MuJoCo and 1.5 in PyBullet,
+    # 8 to 3.2 and 10 to 2.1, with as many clips held)
+    target_freq: float = 15.0  #: masked mode: controlled-target feedback natural frequency, rad/s
     w_root: float = 10.0
     w_joint: float = 1.0
     w_foot: float = 30.0
@@ -256,7 +263,7 @@ class _Episode:
                                     np.zeros(0))
         self.emb, self.model, self.p = embodiment, model, params
         self.motion = reference  # what the errors are measured against
-        gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, params.target_freq, 1.0,
+        gains = WBCGains(params.root_freq, params.joint_freq, params.foot_freq, 1.0,
                          params.w_root, params.w_joint, params.w_foot, params.w_target, params.mu,
                          com_freq=params.com_freq, cop_margin=params.cop_margin, joint_qp=params.joint_qp,
                          w_com=params.w_com, w_angmom=params.w_angmom,
@@ -450,15 +457,28 @@ class _Episode:
         self.target_fps = condition.fps
 
     def target_tasks(self, t: float, window: int = 3):
-        """Cartesian tasks for controlled targets near time t (masked mode)."""
+        """Cartesian tasks for controlled targets near time t (masked mode).
+
+        Between two controlled frames at most :data:`TARGET_BRIDGE_S` apart the target moves along
+        the line between them at its speed; elsewhere the nearest controlled frame within
+        ``window`` frames holds still. (Held still everywhere, a target moving at 1 m/s was
+        followed 13 cm behind at 15 rad/s.)"""
         out = []
         if not self.targets:
             return out
         f = t * self.target_fps
+        bridge = TARGET_BRIDGE_S * self.target_fps
         for bid, frames, tgt, _ in self.targets:
+            i = int(np.searchsorted(frames, f))
+            if 0 < i < len(frames) and frames[i] - frames[i - 1] <= bridge:
+                a, b = int(frames[i - 1]), int(frames[i])
+                vel = (tgt[b] - tgt[a]) * (self.target_fps / (b - a))
+                out.append((bid, tgt[a] + (f - a) / self.target_fps * vel, vel, np.zeros(3), self.p.w_target,
+                            self.p.target_freq))
+                continue
             k = int(np.argmin(np.abs(frames - f)))
             if abs(frames[k] - f) <= window:
-                out.append((bid, tgt[frames[k]], np.zeros(3), np.zeros(3), self.p.w_target))
+                out.append((bid, tgt[frames[k]], np.zeros(3), np.zeros(3), self.p.w_target, self.p.target_freq))
         return out
 
     def control_error(self, data, t: float) -> float:
