@@ -76,22 +76,84 @@ def _plugins(tracker: Optional[str], embodiment: Optional[str], spec: Optional[P
     return t_name, t_params, e_name, e_params
 
 
+def _control_joints(control: str, density: float, emb, e_name: str) -> tuple:
+    """The SMPL joints ``--control`` names (() for ``cross``), checked against the body's keypoints."""
+    from physmodpo_core.control import joint_indices
+    from physmodpo_core.skeleton import SMPL_JOINTS
+
+    cross = control.strip() == "cross"
+    joints = () if cross else tuple(j.strip() for j in control.split(",") if j.strip())
+    if not joints and not cross:
+        raise CLIError("--control: give SMPL joint names (e.g. pelvis,left_wrist,right_wrist) or 'cross'")
+    if not 0.0 < density <= 1.0:
+        raise CLIError(f"--control-density must be in (0, 1], got {density}")
+    try:
+        joint_indices(joints)
+    except ValueError as e:
+        raise CLIError(f"--control: {e}") from None
+    if tuple(emb.skeleton.joint_names) != SMPL_JOINTS:
+        keypoints = getattr(emb, "keypoints", None) or {}
+        for j in joints:
+            if j not in keypoints:
+                raise CLIError(f"--control: {e_name} has no keypoint for the SMPL joint {j!r}; "
+                               f"it has {', '.join(keypoints)}")
+    return joints
+
+
+def _conditions(refs: list, emb, joints: tuple, density: float, seed: int) -> list:
+    """One spatial-control condition per reference for ``--control``: the SMPL ``joints`` (() =
+    cross: a random non-empty subset of OmniControl's six per clip), each at its own positions on
+    ``density`` of the frames (drawn with the seed). On a robot the joints are its keypoints for
+    those SMPL joints, at the retargeted reference's positions."""
+    import numpy as np
+
+    from physmodpo_core.control import CONTROL_JOINTS, sample_mask
+    from physmodpo_core.skeleton import SMPL_JOINTS
+    from physmodpo_core.types import Condition
+
+    keypoints = getattr(emb, "keypoints", None) or {}
+    out = []
+    for i, ref in enumerate(refs):
+        names = list(ref.skeleton.joint_names)
+        smpl = tuple(names) == SMPL_JOINTS
+        rng = np.random.default_rng([int(seed), i])
+        chosen = joints
+        if not chosen:  # cross: from OmniControl's six, those the body has
+            pool = [j for j in CONTROL_JOINTS if smpl or keypoints.get(j) in names]
+            chosen = tuple(sorted(rng.choice(pool, size=int(rng.integers(1, len(pool) + 1)), replace=False)))
+        smpl_mask = sample_mask(ref.n_frames, rng, density=density, joints=chosen)
+        if smpl:
+            mask = smpl_mask
+        else:
+            mask = np.zeros((ref.n_frames, len(names)), dtype=bool)
+            for j in np.nonzero(smpl_mask.any(0))[0]:
+                mask[:, names.index(keypoints[SMPL_JOINTS[j]])] = smpl_mask[:, j]
+        out.append(Condition(text=ref.name or f"clip {i}", n_frames=ref.n_frames, fps=ref.fps,
+                             targets=ref.positions, mask=mask, id=ref.name or f"clip{i}"))
+    return out
+
+
 def _write_json(path: Path, data) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=1, default=str))
     tmp.replace(path)
 
 
-def _row(result, wall: float) -> dict:
+def _row(result, wall: float, condition=None) -> dict:
     import numpy as np
 
     err = np.asarray(result.diagnostics.get("body_pos_error", []), dtype=float)
-    return {"clip": result.reference.name, "frames": result.reference.n_frames,
-            "tracked_frames": result.motion.n_frames, "success": bool(result.success),
-            "reason": result.failure_reason, "failure_frame": int(result.failure_frame),
-            "mean_body_error_cm": float(100 * err.mean()) if err.size else float("nan"),
-            "max_body_error_cm": float(100 * err.max()) if err.size else float("nan"),
-            "wall_seconds": float(wall)}
+    row = {"clip": result.reference.name, "frames": result.reference.n_frames,
+           "tracked_frames": result.motion.n_frames, "success": bool(result.success),
+           "reason": result.failure_reason, "failure_frame": int(result.failure_frame),
+           "mean_body_error_cm": float(100 * err.mean()) if err.size else float("nan"),
+           "max_body_error_cm": float(100 * err.max()) if err.size else float("nan"),
+           "wall_seconds": float(wall)}
+    if condition is not None:
+        from physmodpo_core.control import control_error
+
+        row["control_error_cm"] = 100 * control_error(result.motion, condition)
+    return row
 
 
 @domain_errors
@@ -113,6 +175,11 @@ def track(
     limit: Annotated[Optional[int], typer.Option("--limit", help="At most this many clips.")] = None,
     max_frames: Annotated[Optional[int], typer.Option("--max-frames", help="Cut clips to this many frames.")] = None,
     video: Annotated[int, typer.Option("--video", help="Render the first N results to OUT/videos/.")] = 0,
+    control: Annotated[Optional[str], typer.Option(
+        "--control", help="Spatial control: SMPL joints (e.g. pelvis,left_wrist,right_wrist) or 'cross', "
+                          "each at the clip's own positions; what a *-hover tracker follows.")] = None,
+    control_density: Annotated[float, typer.Option(
+        "--control-density", help="Share of the frames each --control joint is controlled on.")] = 1.0,
     bvh_map: Annotated[str, typer.Option("--bvh-map", help="Joint map for BVH inputs (bandai, cmu, MAP.yaml).")] =
     "bandai",
     seed: Annotated[int, typer.Option("--seed", help="Tracker seed.")] = 0,
@@ -137,7 +204,11 @@ def track(
                                                   _assignments(emb_sets or [], "--emb-set"))
     reg = get_registry()
     emb = reg.create("embodiment", e_name, e_params)
-    reg.create("tracker", t_name, t_params)  # params are checked before anything is written
+    tr = reg.create("tracker", t_name, t_params)  # params are checked before anything is written
+    if getattr(getattr(tr, "params", None), "masked", False) and control is None:
+        raise CLIError(f"{t_name} follows only controlled targets: give --control JOINTS "
+                       f"(e.g. pelvis,left_wrist,right_wrist, or 'cross')")
+    control_joints = _control_joints(control, control_density, emb, e_name) if control is not None else None
     motions = load_motion_inputs(list(inputs), split, bvh_map)
     if limit is not None:
         motions = motions[:limit]
@@ -151,8 +222,10 @@ def track(
             refs.append(emb.retarget(m))
         except (ValueError, KeyError) as e:
             raise CLIError(f"{m.name}: cannot retarget to {e_name} ({_first_line(e)})") from None
+    conditions = _conditions(refs, emb, control_joints, control_density, seed) if control is not None \
+        else [None] * len(refs)
     tasks = [TrackTask.from_motion(r, tracker=t_name, tracker_params=t_params, embodiment=e_name,
-                                   embodiment_params=e_params, seed=seed) for r in refs]
+                                   embodiment_params=e_params, condition=c, seed=seed) for r, c in zip(refs, conditions)]
 
     out.mkdir(parents=True, exist_ok=True)
     walls: dict[int, float] = {}
@@ -165,20 +238,24 @@ def track(
     with ex:
         results = track_many(tasks, ex, out_dir=out, progress=progress, resume=resume, on_result=on_result)
     elapsed = time.perf_counter() - t0
-    rows = [_row(r, walls.get(i, float("nan"))) for i, r in enumerate(results)]
+    rows = [_row(r, walls.get(i, float("nan")), conditions[i]) for i, r in enumerate(results)]
     for i, row in enumerate(rows):
         row["file"] = result_filename(i, tasks[i].name, len(tasks))
 
-    typer.echo(f"{'clip':<40} {'frames':>6} {'ok':>3} {'reason':<28} {'mean cm':>8} {'max cm':>8} {'wall s':>7}")
+    ctl = control is not None
+    typer.echo(f"{'clip':<40} {'frames':>6} {'ok':>3} {'reason':<28} {'mean cm':>8} {'max cm':>8}"
+               + (f" {'control cm':>10}" if ctl else "") + f" {'wall s':>7}")
     for row in rows:
         typer.echo(f"{row['clip'][:40]:<40} {row['tracked_frames']:>3}/{row['frames']:<3} "
                    f"{'yes' if row['success'] else 'no':>3} {row['reason'][:28]:<28} "
-                   f"{row['mean_body_error_cm']:>8.2f} {row['max_body_error_cm']:>8.2f} {row['wall_seconds']:>7.2f}")
+                   f"{row['mean_body_error_cm']:>8.2f} {row['max_body_error_cm']:>8.2f}"
+                   + (f" {row['control_error_cm']:>10.2f}" if ctl else "") + f" {row['wall_seconds']:>7.2f}")
     n_ok = sum(r["success"] for r in rows)
     summary = {"tracker": {"name": t_name, "params": t_params}, "embodiment": {"name": e_name, "params": e_params},
                "workers": workers, "seed": seed, "clips": len(rows), "successes": n_ok,
                "success_rate": n_ok / len(rows), "wall_seconds": elapsed,
                "mean_body_error_cm": float(sum(r["mean_body_error_cm"] for r in rows) / len(rows)),
+               "control": None if not ctl else {"joints": control, "density": control_density},
                "rows": rows, "videos": []}
     _write_json(out / "summary.json", summary)  # before the videos: a failed rendering loses no result
     if video:

@@ -83,6 +83,10 @@ def test_render_a_motion_clip(cli_env, tmp_path, embodiment):
     (("track", "default", "--set", "no_such_param=1"), "unknown param"),
     (("track", "default", "--set", "lookahead_samples"), "key=value"),
     (("track", "default", "--emb-set", "torque_scale=strong"), "expected float"),
+    (("track", "default", "--tracker", "mujoco-hover"), "give --control"),
+    (("track", "default", "--control", "nose"), "unknown control joint 'nose'"),
+    (("track", "default", "--control", "head", "--embodiment", "unitree-g1"), "no keypoint for the SMPL joint 'head'"),
+    (("track", "default", "--control", "pelvis", "--control-density", "0"), "--control-density"),
     (("render", "default", "--out", "x.avi"), ".mp4 or .gif"),
     (("render", "default", "--clip", "no-such-clip", "--out", "x.mp4"), "no such clip"),
 ])
@@ -110,3 +114,19 @@ def test_flags_beside_a_spec_swap_its_plugins_and_keep_its_params(cli_env, tmp_p
     summary = json.loads((out / "summary.json").read_text())
     assert summary["embodiment"] == {"name": "unitree-g1", "params": {}}
     assert summary["tracker"] == {"name": "pybullet-wbc", "params": {"lookahead_samples": 2, "w_angmom": 10}}
+
+
+@pytest.mark.parametrize("embodiment,joints", [("smpl", "pelvis,left_wrist"), ("unitree-h1", "cross")])
+def test_masked_tracking_from_the_command_line(cli_env, tmp_path, embodiment, joints):
+    """``--control`` gives each clip a condition at its own joints' positions (a robot's keypoints for
+    them): what ``mujoco-hover`` follows, and the control error it reaches is in the table."""
+    out = tmp_path / "out"
+    r = run("track", "default", "--split", "test", "--limit", "1", "--max-frames", "20", "--tracker", "mujoco-hover",
+            "--embodiment", embodiment, "--control", joints, "--control-density", "0.5", "--out", str(out),
+            "--no-progress", env=cli_env)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["control"] == {"joints": joints, "density": 0.5}
+    row = summary["rows"][0]
+    assert row["success"] and 0.0 <= row["control_error_cm"] < 5.0
+    assert "control cm" in r.stdout
