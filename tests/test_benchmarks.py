@@ -113,3 +113,14 @@ for name in ("unitree-h1", "unitree-g1"):
     rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()}
     assert rows["unitree-h1"] == ["True", "True", "1.0", "0.0"]  # measured at the ankle it never skated
     assert rows["unitree-g1"][:3] == ["True", "True", "1.0"]
+
+
+def test_masked_tracking_prints_both_references_and_refuses_an_unmasked_tracker():
+    r = _run("masked_tracking.py", "--limit", "1", "--max-frames", "20", "--joints", "pelvis,cross",
+             "--densities", "0.5")
+    assert r.returncode == 0, r.stderr
+    assert "from the clip: held" in r.stdout and "from standing: held" in r.stdout
+    rows = [line.split() for line in r.stdout.splitlines() if line.startswith(("pelvis ", "cross "))]
+    assert [row[0] for row in rows] == ["pelvis", "cross"] and all(len(row) == 9 for row in rows)
+    bad = _run("masked_tracking.py", "--tracker", "mujoco-wbc", "--limit", "1")
+    assert bad.returncode != 0 and "not a masked tracker" in bad.stderr
