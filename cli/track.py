@@ -6,7 +6,11 @@ tracks each with the tracker over ``--workers`` processes and writes, under ``--
 ``<index>_<clip>.npz`` per clip (:mod:`physmodpo_core.trackio`; clips whose file exists
 are not run again), ``summary.json``, and with ``--video N`` the first N results rendered
 reference-beside-tracked in ``videos/``. A table lists clip, frames, success, reason,
-mean / max body position error (cm) and wall seconds.
+mean / max body position error (cm) and wall seconds. The tracker and the body come from
+``--tracker`` / ``--embodiment`` or a ``--spec`` (the flags replace its plugins and keep its
+params; ``--set`` / ``--emb-set`` assign params). ``--control`` gives each clip a
+spatial-control condition at its own joint positions, which the masked ``*-hover`` trackers
+follow (the table then also gives the control error).
 
 ``render`` turns a saved result (reference and tracked, side by side or overlaid) or a
 clip of a motion file into an ``.mp4`` or ``.gif``.
@@ -92,7 +96,11 @@ def _control_joints(control: str, density: float, emb, e_name: str) -> tuple:
     except ValueError as e:
         raise CLIError(f"--control: {e}") from None
     if tuple(emb.skeleton.joint_names) != SMPL_JOINTS:
+        from physmodpo_core.control import CONTROL_JOINTS
+
         keypoints = getattr(emb, "keypoints", None) or {}
+        if cross and not any(j in keypoints for j in CONTROL_JOINTS):
+            raise CLIError(f"--control cross: {e_name} has a keypoint for none of {', '.join(CONTROL_JOINTS)}")
         for j in joints:
             if j not in keypoints:
                 raise CLIError(f"--control: {e_name} has no keypoint for the SMPL joint {j!r}; "

@@ -55,10 +55,10 @@ class WBCParams:
     root_freq: float = 8.0  #: root feedback natural frequency, rad/s
     joint_freq: float = 12.0
     foot_freq: float = 15.0  #: swing-foot task (was 10 while the swinging legs' joints kept their full weight)
-    # (15 is what the targets had while every Cartesian task took the feet's gains; with the targets
-    # moving between their controlled frames, on 6 test clips with the pelvis and the left wrist
-    # controlled on 25% of the frames, 15 followed them to 1.8 cm in MuJoCo and 1.5 in PyBullet,
-    # 8 to 3.2 and 10 to 2.1, with as many clips held)
+    # (15, MuJoCo's foot_freq, is the gain the targets had there while every Cartesian task took the
+    # feet's; with the targets moving between their controlled frames, on 6 test clips with the
+    # pelvis and the left wrist controlled on 25% of the frames, 15 followed them to 1.8 cm in
+    # MuJoCo (8: 3.2) and 1.5 in PyBullet (10, its foot_freq: 2.1), with as many clips held)
     target_freq: float = 15.0  #: masked mode: controlled-target feedback natural frequency, rad/s
     w_root: float = 10.0
     w_joint: float = 1.0
