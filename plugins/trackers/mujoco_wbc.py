@@ -441,10 +441,17 @@ class _Episode:
     def _prepare_targets(self, condition) -> None:
         skel = self.emb.skeleton
         keypoints = getattr(self.emb, "keypoints", {}) or {}
-        smpl_names = condition.targets.shape[1]
         from physmodpo_core.skeleton import SMPL_JOINTS
 
-        names = SMPL_JOINTS if smpl_names == len(SMPL_JOINTS) else skel.joint_names
+        # targets on the body's own joints, else on SMPL's (through the body's keypoints)
+        n = condition.targets.shape[1]
+        if n == len(skel.joint_names):
+            names = skel.joint_names
+        elif n == len(SMPL_JOINTS):
+            names = SMPL_JOINTS
+        else:
+            raise ValueError(f"condition targets cover {n} joints; the body has {len(skel.joint_names)} "
+                             f"and SMPL {len(SMPL_JOINTS)}")
         tasks = []
         for j in np.nonzero(condition.mask.any(0))[0]:
             body = keypoints.get(names[j], names[j])
