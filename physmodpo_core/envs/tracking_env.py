@@ -471,6 +471,10 @@ class _MujocoBackend:
         pass
 
 
+#: how far a PyBullet body is lifted at a reset to drop its cached floor contacts, m
+LIFT_CLEAR_M = 10.0
+
+
 class _PyBulletBackend:
     def __init__(self, env: TrackingEnv):
         import pybullet as p
@@ -502,9 +506,15 @@ class _PyBulletBackend:
             raise
 
     def reset(self, qpos, qvel):
-        # restoring the snapshot also clears cached contacts, so equal resets give equal episodes
-        self.p.restoreState(stateId=self.snapshot, physicsClientId=self.client)
-        self.env.embodiment.pybullet_set_qpos(self.client, self.body, qpos, qvel)
+        # Equal resets must give equal episodes, but restoring the snapshot keeps the floor contacts
+        # the last episode left in PyBullet's caches (on the G1 a first step after them differed by
+        # up to 7 in a joint velocity): lifted 10 m clear and collided once, the body has none left
+        p, c = self.p, self.client
+        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        p.resetBasePositionAndOrientation(self.body, [pos[0], pos[1], pos[2] + LIFT_CLEAR_M], orn, physicsClientId=c)
+        p.performCollisionDetection(physicsClientId=c)
+        p.restoreState(stateId=self.snapshot, physicsClientId=c)
+        self.env.embodiment.pybullet_set_qpos(c, self.body, qpos, qvel)
 
     def run(self, torque_fn):
         p, c = self.p, self.client
