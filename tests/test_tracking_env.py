@@ -32,8 +32,9 @@ def test_check_env_passes(sim):
 @pytest.mark.parametrize("embodiment,sim", [
     ("unitree-g1", "mujoco"), ("unitree-h1", "mujoco"), ("unitree-h1", "pybullet"),
     pytest.param("unitree-g1", "pybullet", marks=pytest.mark.xfail(
-        strict=True, reason="PyBullet's G1 steps differently after other episodes than after none (up to 0.5 "
-                            "in an observation after random actions), though its floor contacts are dropped")),
+        strict=True, reason="PyBullet keeps the G1's self-collision contacts cached from one episode to the "
+                            "next (up to 0.5 in an observation after random actions; without self-collision "
+                            "its episodes are identical)")),
 ])
 def test_check_env_passes_on_the_robots(embodiment, sim):
     """The robots' registered ids too: their references are the embedded clips retargeted."""
