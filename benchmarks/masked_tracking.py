@@ -27,7 +27,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from quick_eval import parse_sets, wanted_clips  # noqa: E402 (benchmarks/ is on the path when a script there runs)
+from quick_eval import parse_sets, run_jobs, wanted_clips  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 _STATE: dict = {}
 
@@ -105,13 +105,7 @@ def main(argv=None) -> int:
           f"{len(joint_sets)} joint sets x {len(densities)} densities, {len(jobs)} conditions, each from its clip "
           f"and from standing")
     t0 = time.perf_counter()
-    if args.jobs > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(args.jobs) as pool:
-            rows = list(pool.imap_unordered(_work, jobs))
-    else:
-        rows = [_work(j) for j in jobs]
+    rows = run_jobs(_work, jobs, args.jobs)
     elapsed = time.perf_counter() - t0
     print(f"\n{'joints':<26} {'density':>7} | {'from the clip: held':>19} {'control cm':>10} | "
           f"{'from standing: held':>19} {'control cm':>10} {'> 0.5 m':>8}")

@@ -39,6 +39,16 @@ def wanted_clips(clips, only=()) -> list[int]:
     return [i for i, m in enumerate(clips) if wanted(str(m.meta.get("content", "")), only)]
 
 
+def run_jobs(work, jobs: list, n_jobs: int) -> list:
+    """``work(job)`` for every job, in ``n_jobs`` forked processes (here where 1), in the order they finish."""
+    if n_jobs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(n_jobs) as pool:
+            return list(pool.imap_unordered(work, jobs))
+    return [work(j) for j in jobs]
+
+
 def held_mean(errors, held) -> str:
     """The mean of ``errors`` (metres) over the clips ``held``, in cm with one decimal, or "-" where none was."""
     kept = [e for e, ok in zip(errors, held) if ok]
@@ -134,13 +144,7 @@ def main(argv=None) -> int:
             raise SystemExit(f"--emb-set: {e}")
     jobs = [(i, args.tracker, args.embodiment, overrides, args.seconds, args.seed, emb_params) for i in idx]
     t0 = time.perf_counter()
-    if args.jobs > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(args.jobs) as pool:
-            rows = list(pool.imap_unordered(_work, jobs))
-    else:
-        rows = [_work(j) for j in jobs]
+    rows = run_jobs(_work, jobs, args.jobs)
     elapsed = time.perf_counter() - t0
     rows.sort()
     groups = collections.defaultdict(list)

@@ -25,7 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
-from quick_eval import wanted, wanted_clips  # noqa: E402 (benchmarks/ is on the path when a script there runs)
+from quick_eval import run_jobs, wanted, wanted_clips  # noqa: E402 (benchmarks/ is on the path when a script there runs)
 
 
 def _clip(source, split: str):
@@ -88,13 +88,7 @@ def main(argv=None) -> int:
         sources += [str(p) for p in pybullet_motion_files()
                     if wanted("deepmimic-" + p.stem[len("humanoid3d_"):], only)]
     jobs = [(i, args.embodiment, s, args.seconds, args.split) for s in smooths for i in sources]
-    if args.jobs > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(args.jobs) as pool:
-            rows = list(pool.imap_unordered(_work, jobs))
-    else:
-        rows = [_work(j) for j in jobs]
+    rows = run_jobs(_work, jobs, args.jobs)
     table = collections.defaultdict(list)
     for content, s, bad, moment, n in rows:
         table[(content, s)].append((bad, moment, n))
