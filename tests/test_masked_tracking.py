@@ -53,7 +53,7 @@ def test_the_masked_tracker_follows_a_moving_wrist(smpl, clip):
     """Given only the pelvis and the left wrist on half of a bow's first 2 s, it keeps them to 2.6 cm
     on average, and its own feedback gain (``target_freq``) sets how closely: 5.9 cm at 4 rad/s.
     (Held still between controlled frames, and at the feet's gain whatever ``target_freq`` said,
-    they were 6.4 cm off, the wrist at times 26 cm.)"""
+    they were 6.4 cm off.)"""
     cond = make_conditions([clip], density=0.5, joints=("pelvis", "left_wrist"), max_frames=clip.n_frames)[0]
     reg = get_registry()
     errors = {}
