@@ -49,16 +49,18 @@ def test_targets_move_between_their_controlled_frames(smpl, clip):
     assert ep.target_tasks((20 + far) / 2 / fps) == []  # more than 3 frames from any
 
 
-def test_the_masked_tracker_follows_a_moving_wrist(smpl, clip):
+@pytest.mark.parametrize("tracker", ["mujoco-hover", "pybullet-hover"])
+def test_the_masked_tracker_follows_a_moving_wrist(smpl, clip, tracker):
     """Given only the pelvis and the left wrist on half of a bow's first 2 s, it keeps them to 2.6 cm
-    on average, and its own feedback gain (``target_freq``) sets how closely: 5.9 cm at 4 rad/s.
+    on average (PyBullet 2.3), and its own feedback gain (``target_freq``) sets how closely: 5.9 cm
+    at 4 rad/s (5.6).
     (Held still between controlled frames, and at the feet's gain whatever ``target_freq`` said,
     they were 6.4 cm off.)"""
     cond = make_conditions([clip], density=0.5, joints=("pelvis", "left_wrist"), max_frames=clip.n_frames)[0]
     reg = get_registry()
     errors = {}
     for freq in (15.0, 4.0):
-        r = reg.create("tracker", "mujoco-hover", {"target_freq": freq}).track(clip, smpl, condition=cond)
+        r = reg.create("tracker", tracker, {"target_freq": freq}).track(clip, smpl, condition=cond)
         assert r.success
         errors[freq] = control_error(r.motion, cond)
     assert errors[15.0] < 0.035 and errors[4.0] > 1.5 * errors[15.0], errors
