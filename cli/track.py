@@ -51,17 +51,14 @@ def _assignments(items: list[str], option: str) -> dict:
 
 def _plugins(tracker: Optional[str], embodiment: Optional[str], spec: Optional[Path],
              tracker_sets: dict | None = None, embodiment_sets: dict | None = None):
-    """(tracker name, raw params, embodiment name, raw params), validated against the registry.
+    """(tracker name, raw params, embodiment name, raw params): the caller's ``registry.create``
+    validates them.
 
     A spec gives both plugins and the params written for them; ``--tracker`` or ``--embodiment``
     given beside it replaces the plugin and keeps those params (``--tracker pybullet-wbc`` on a
     ``mujoco-wbc`` spec swaps the simulator and nothing else), and ``--set`` / ``--emb-set``
     assignments go over them. Without a spec the defaults are ``mujoco-wbc`` on ``smpl``.
     """
-    from physmodpo_core.params import validate_params
-    from physmodpo_core.registry import get_registry
-
-    reg = get_registry()
     t_name, t_params, e_name, e_params = tracker or "mujoco-wbc", {}, embodiment or "smpl", {}
     if spec is not None:
         from physmodpo_core.spec import load_spec, resolve_spec
@@ -75,8 +72,6 @@ def _plugins(tracker: Optional[str], embodiment: Optional[str], spec: Optional[P
             e_name, e_params = embodiment or parsed.slots["embodiment"].name, dict(parsed.slots["embodiment"].params)
     t_params.update(tracker_sets or {})
     e_params.update(embodiment_sets or {})
-    for kind, name, params in (("tracker", t_name, t_params), ("embodiment", e_name, e_params)):
-        validate_params(reg.get(kind, name).params, params, where=f"{kind} {name}" + (f" ({spec})" if spec else ""))
     return t_name, t_params, e_name, e_params
 
 
@@ -211,8 +206,9 @@ def track(
     t_name, t_params, e_name, e_params = _plugins(tracker, embodiment, spec, _assignments(sets or [], "--set"),
                                                   _assignments(emb_sets or [], "--emb-set"))
     reg = get_registry()
-    emb = reg.create("embodiment", e_name, e_params)
-    tr = reg.create("tracker", t_name, t_params)  # params are checked before anything is written
+    where = str(spec) if spec is not None else "track"
+    emb = reg.create("embodiment", e_name, e_params, where=where)
+    tr = reg.create("tracker", t_name, t_params, where=where)  # params are checked before anything is written
     if getattr(getattr(tr, "params", None), "masked", False) and control is None:
         raise CLIError(f"{t_name} follows only controlled targets: give --control JOINTS "
                        f"(e.g. pelvis,left_wrist,right_wrist, or 'cross')")
