@@ -31,6 +31,46 @@ def test_bad_lookahead_params_are_refused():
         WBCParams(lookahead_samples=4, lookahead_horizon=0.0)
 
 
+def test_bad_accept_and_drift_are_refused():
+    with pytest.raises(ValueError, match="lookahead_accept"):
+        WBCParams(lookahead_accept=-0.01)
+    with pytest.raises(ValueError, match="lookahead_drift"):
+        WBCParams(lookahead_drift=float("nan"))
+
+
+def _plannings(result, every: int = 3) -> int:
+    """How many times the tracker replanned (every ``every`` control steps, from the first)."""
+    return -(-result.info["control_steps"] // every)
+
+
+def test_accepting_a_good_candidate_stops_sampling(smpl, walk):
+    # tolerance 0: every replanning samples; the first candidate sampled is no shift
+    short = walk.slice(0, 30)
+    base = {"lookahead_samples": 6, "lookahead_horizon": 0.3, "lookahead_tolerance": 0.0}
+    full = _track(base, short, smpl)
+    assert full.info["lookahead_rollouts"] == 6 * _plannings(full)
+    # no candidate costs less than a nanometre: the same plans, motion and rollouts
+    same = _track({**base, "lookahead_accept": 1e-9}, short, smpl)
+    np.testing.assert_array_equal(full.motion.root_pos, same.motion.root_pos)
+    assert same.info["lookahead_rollouts"] == full.info["lookahead_rollouts"]
+    # every candidate costs less than a metre: the kept plan and no shift are tried, no more
+    quick = _track({**base, "lookahead_accept": 1.0}, short, smpl)
+    assert quick.info["lookahead_rollouts"] == 2 * _plannings(quick)
+
+
+def test_drift_keeps_a_plan_while_the_error_does_not_grow(smpl, walk):
+    short = walk.slice(0, 20)
+    reactive = _track({}, short, smpl)
+    base = {"lookahead_samples": 6, "lookahead_horizon": 0.2, "lookahead_tolerance": 0.0}
+    # no rollout is a metre worse than the body is now: the plan (no shift) is always kept
+    kept = _track({**base, "lookahead_drift": 1.0}, short, smpl)
+    np.testing.assert_array_equal(reactive.motion.root_pos, kept.motion.root_pos)
+    assert kept.info["lookahead_rollouts"] == _plannings(kept)
+    # a nanometre: a replanning whose rollout sees the error grow at all samples
+    sampled = _track({**base, "lookahead_drift": 1e-9}, short, smpl)
+    assert sampled.info["lookahead_rollouts"] > 3 * _plannings(sampled)
+
+
 def test_one_sample_is_the_reactive_controller(smpl, walk):
     # a single candidate is the previous plan decayed from zero: always no shift
     short = walk.slice(0, 20)

@@ -101,6 +101,8 @@ class WBCParams:
     lookahead_every: float = 0.05  #: ... replanning period, s
     lookahead_sigma: float = 0.06  #: ... standard deviation of the sampled target shifts, m
     lookahead_tolerance: float = 0.05  #: ... keep the previous plan unsampled while its rollout costs less, m
+    lookahead_drift: float = 0.0  #: ... or less than the body's present error plus this, m (0 = off)
+    lookahead_accept: float = 0.0  #: ... stop sampling once a candidate's rollout costs less than this, m (0 = try them all)
     lookahead_reuse: float = 0.0  #: ... no new rollout while the kept plan's rollout predicts that for this long, s (0 = off)
     # (with 8 samples, on the 44 test clips: at 360 Hz SMPL holds what it holds at the plant's 480 Hz,
     # 43 and 42 clips at seeds 0 and 1, in two thirds of the time, but the G1 holds 41, 38 and 39
@@ -141,6 +143,9 @@ class WBCParams:
             raise ValueError("lookahead_samples must be >= 0, lookahead_horizon and lookahead_every positive")
         if self.lookahead_physics_hz < 0:
             raise ValueError(f"lookahead_physics_hz must be >= 0 (0 = physics_hz), got {self.lookahead_physics_hz}")
+        if not (self.lookahead_accept >= 0 and self.lookahead_drift >= 0):
+            raise ValueError("lookahead_accept and lookahead_drift must be >= 0 (0 = off), "
+                             f"got {self.lookahead_accept} and {self.lookahead_drift}")
         if not self.lookahead_continue >= 0:
             raise ValueError(f"lookahead_continue must be >= 0 (0 = off), got {self.lookahead_continue}")
         if not self.support_margin >= 0:
@@ -496,10 +501,14 @@ class _Episode:
                 errs.append(np.linalg.norm(data.xpos[bid] - tgt[f]))
         return float(np.mean(errs)) if errs else 0.0
 
+    def frame_at(self, t: float) -> int:
+        """The reference frame nearest time ``t`` (clamped to the clip)."""
+        return min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
+
     def contacts(self, data, t: float) -> "Contacts":
         """The points the feet the reference has planted may push on (see :meth:`_sole_contacts`; with
         ``sole_contacts`` off, the simulator's floor contacts on those feet)."""
-        frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
+        frame = self.frame_at(t)
         out = []
         model = self.model
         if self.p.sole_contacts:
@@ -560,7 +569,7 @@ class _Episode:
         orientation, so that a foot rolled onto an edge lies flat again."""
         if self.p.w_foot_orientation <= 0:
             return []
-        frame = min(max(int(round(t * self.motion.fps)), 0), self.motion.n_frames - 1)
+        frame = self.frame_at(t)
         touching = set(contacts.bodies.tolist())
         if self._foot_orientation is None:
             rot = [self.target.world_rotations[:, j] for j in self.foot_joint]
@@ -813,7 +822,9 @@ class _Lookahead:
     same controller at the same control rate, the physics stepping at the plant's rate or at
     ``lookahead_physics_hz``: the previous plan (decayed), no shift, and the previous plan plus Gaussian
     noise (``lookahead_sigma``); while the previous plan's own rollout costs less than
-    ``lookahead_tolerance`` it is kept without trying the others. A plan shifts the root and
+    ``lookahead_tolerance`` (or, with ``lookahead_drift``, less than the body's present error
+    plus that) it is kept without trying the others, and sampling stops at the first candidate
+    that costs less than ``lookahead_accept`` (or that same bound). A plan shifts the root and
     centre-of-mass targets and the swing-foot targets horizontally (see :meth:`MujocoWBC._control`),
     which is how a body that has drifted from the reference steps and leans to recover instead of
     falling. The plan with the lowest cost (mean body error against the reference over the
@@ -894,8 +905,7 @@ class _Lookahead:
                 steps += [1.0] * (self.steps - s)  # diverged, lost or tipped over
                 self.last_end = "fall"
                 break
-            # masked mode: the controlled targets are what is tracked; the posture only loosely
-            c = ep.control_error(d, t) + 0.1 * err if self.p.masked else err
+            c = self._step_cost(d, t, err)
             steps.append(c)
             total += c
             if total > stop:  # the final cost (total / steps, or / fewer steps at the clip's end) > bound
@@ -907,6 +917,14 @@ class _Lookahead:
             self.rollout_steps += 1
         self.last_steps = steps
         return sum(steps) / self.steps
+
+    def _step_cost(self, d, t: float, err: float | None = None) -> float:
+        """A rollout's cost of the state ``d`` at time ``t``: the body error (``err`` where already
+        measured); in masked mode the controlled targets' error plus a tenth of it (the controlled
+        targets are what is tracked, the posture only loosely)."""
+        if err is None:
+            err = self.ep.body_error(d, self.ep.frame_at(t))
+        return self.ep.control_error(d, t) + 0.1 * err if self.p.masked else err
 
     def _continued(self, data, t: float, plan: np.ndarray) -> float | None:
         """The cost of ``plan`` from the state ``data`` at ``t``, from the kept rollout where that rollout
@@ -967,16 +985,22 @@ class _Lookahead:
         if not continued:
             cost = self.cost(data, t, cands[0])
         costs, best, kept = [cost], 0, self._outcome(in_tail=continued)
-        if costs[0] >= self.p.lookahead_tolerance:
-            while len(cands) < n:
+        # good enough to keep unsampled: under the tolerance, or (lookahead_drift) no worse than now
+        drift = self.p.lookahead_drift
+        enough = max(self.p.lookahead_tolerance, self._step_cost(data, t) + drift if drift > 0 else 0.0)
+        accept = max(self.p.lookahead_accept, enough if drift > 0 else 0.0)
+        if costs[0] >= enough:
+            while len(cands) < n:  # (all drawn first: stopping early leaves the draws of later plannings as they were)
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
             for c in cands[1:]:
                 costs.append(self.cost(data, t, c, bound=min(costs)))
                 if costs[-1] < costs[best]:
                     best, kept = len(costs) - 1, self._outcome()
+                if costs[best] < accept:
+                    break
         else:
             cands = cands[:1]
-        self.rollouts += len(cands)
+        self.rollouts += len(costs)
         self.seconds += time.perf_counter() - t0
         self.kept = (t, cands[best], *kept)
         return cands[best]
