@@ -109,7 +109,8 @@ def _work(job):
     return (i, str(m.meta.get("content", "?")), bool(r.success), float(np.mean(err)), float(np.max(err)),
             r.failure_reason, int(r.failure_frame), r.motion.n_frames / m.fps, wall, m.name,
             float(r.info.get("physics_seconds", 0.0)), float(np.mean(local)),
-            float(np.mean(r.diagnostics.get("angmom_error", [0.0]))))
+            float(np.mean(r.diagnostics.get("angmom_error", [0.0]))),
+            int(r.info.get("lookahead_steps", 0)), int(r.info.get("control_steps", 0)))
 
 
 def main(argv=None) -> int:
@@ -173,6 +174,10 @@ def main(argv=None) -> int:
     ratio = f"; cost {wall / physics:.2f}x the simulator's own time" if physics > 0 else ""
     print(f"speed: {tracked / max(wall, 1e-9):.1f}x real time per process ({tracked:.0f} s tracked, "
           f"{elapsed:.0f} s elapsed, {args.jobs} job(s){ratio})")
+    rolled = sum(r[13] for r in rows)
+    if rolled:  # a count the machine's load does not change, unlike the times
+        print(f"lookahead: {rolled} control steps simulated in rollouts, "
+              f"{rolled / max(sum(r[14] for r in rows), 1):.1f} per control step tracked")
     return 0
 
 

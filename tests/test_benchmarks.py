@@ -53,6 +53,12 @@ def test_quick_eval_prints_the_table_and_refuses_bad_embodiment_params():
     assert float(success) == 1.0 and held == mean
     assert 0.0 < float(local) < 5.0  # (a bow's pose, within a few cm)
     assert re.search(r"cost [0-9.]+x the simulator's own time", r.stdout)
+    assert "lookahead:" not in r.stdout  # (reactive: no rollouts to count)
+    la = _run("quick_eval.py", "--only", "bow", "--seconds", "0.5", "--set", "lookahead_samples=2",
+              "--set", "lookahead_horizon=0.1", "--set", "lookahead_tolerance=0")
+    assert la.returncode == 0, la.stderr[-2000:]
+    m = re.search(r"^lookahead: (\d+) control steps simulated in rollouts, ([0-9.]+) per", la.stdout, re.M)
+    assert m and int(m.group(1)) > 0 and float(m.group(2)) > 0
     bad = _run("quick_eval.py", "--only", "bow", "--emb-set", "no_such_param=1")
     assert bad.returncode != 0
     assert bad.stderr.strip().splitlines()[-1].startswith("--emb-set:") and "no_such_param" in bad.stderr
