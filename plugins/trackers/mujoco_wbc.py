@@ -88,7 +88,7 @@ class WBCParams:
     joint_qp: bool = True  #: contact forces and accelerations in one QP (else forces first from the balance law)
     w_com: float = 100.0  #: joint QP: weight of the centre-of-mass acceleration task
     w_angmom: float = 0.0  #: joint QP: weight of the angular-momentum rate task (0 = off)
-    cop_margin: float = 0.01  #: centre of pressure kept this far inside the support polygon, m
+    cop_margin: float = 0.01  #: centre of pressure kept this far inside the support polygon, m (only with joint_qp off: the joint QP keeps it inside by its corner forces, without a margin)
     torque_limit_passes: int = 3  #: joint QP: re-solves with penalties on torques beyond their limits (0 = clip only)
     w_torque_limit: float = 1e5  #: ... weight of those penalties (per squared fraction of the limit)
     step_gain: float = 1.0  #: capture-point stepping (0 = off): swing-foot shift per metre of CoM error (reactively 1 holds 3 to 4 more of SMPL's and the G1's test clips than 0)
