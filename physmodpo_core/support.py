@@ -109,16 +109,22 @@ def near_flight(on_floor: np.ndarray, fps: float, guard_s: float = FLIGHT_GUARD_
 
 
 def supported_shift(com: np.ndarray, fps: float, on_floor: np.ndarray,
-                    support: Callable[[int], np.ndarray | None], margin: float) -> np.ndarray:
+                    support: Callable[[int], np.ndarray | None], margin: float,
+                    clamp: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None) -> np.ndarray:
     """(T, 2) horizontal shift of the path ``com`` (T, 3) that keeps its zero-moment point on its support.
 
     ``support(t)`` gives frame ``t``'s support points (N, 2) (the sole corners on the floor; None or
     empty where there are none); the point must lie in their hull shrunk by ``margin`` (m), and
     where it does not it is moved onto it by the path's :func:`cart_table_shift`. Frames near
     flight (:func:`near_flight` of ``on_floor`` (T, F)) keep their point where it is; the first and
-    last :data:`ZMP_EDGE_FRAMES` frames are free.
+    last :data:`ZMP_EDGE_FRAMES` frames are free. ``clamp(point, points, margin)`` puts a point in
+    the shrunk hull (:func:`~physmodpo_core.feet.clamp_to_polygon`, or a compiled equivalent:
+    the whole-body tracker passes its kernel, which this per-frame loop's cost was mostly the
+    Python hull's).
     """
     from .feet import clamp_to_polygon
+
+    clamp = clamp_to_polygon if clamp is None else clamp
 
     T = len(com)
     if T < 3:
@@ -133,5 +139,5 @@ def supported_shift(com: np.ndarray, fps: float, on_floor: np.ndarray,
             continue
         pts = support(t)
         if pts is not None and len(pts):
-            moved[t] = clamp_to_polygon(zmp[t], pts, margin) - zmp[t]
+            moved[t] = clamp(zmp[t], pts, margin) - zmp[t]
     return cart_table_shift(lever, moved, weight, fps)

@@ -33,7 +33,7 @@ __all__ = ["bounded_qp_kernel", "schur_stage", "force_stage", "edge_columns", "c
            "MJ_FUNCTIONS", "mujoco_functions", "model_functions", "desired_qacc_mj", "contact_rows_mj", "com_feedback_mj", "centroidal_mj",
            "torques_kernel", "state_ctrl_kernel", "floor_contacts_kernel", "joint_qp_mj", "JOINT_QP_GAINS", "point_task_rows_mj",
            "joint_qp_tasks_mj", "interpolation_kernel", "reference_at_kernel", "bodies_at_kernel",
-           "central_velocities_mj"]
+           "central_velocities_mj", "clamp_to_polygon_kernel"]
 
 
 # ---------------------------------------------------------------------------------------------- MuJoCo's C functions
@@ -867,6 +867,92 @@ def bodies_at_kernel(stack, t, fps):
     return (1 - w) * stack[i0] + w * stack[i0 + 1]
 
 
+@njit(cache=True, error_model="numpy")
+def _cross2(o0, o1, a0, a1, b0, b1):
+    return (a0 - o0) * (b1 - o1) - (a1 - o1) * (b0 - o0)
+
+
+@njit(cache=True, error_model="numpy")
+def _nearest_on_segment(p, a0, a1, b0, b1):
+    """The point of segment a-b nearest ``p``, as ``clamp_to_polygon`` computes it."""
+    ab0, ab1 = b0 - a0, b1 - a1
+    t = ((p[0] - a0) * ab0 + (p[1] - a1) * ab1) / max(ab0 * ab0 + ab1 * ab1, 1e-12)
+    t = min(max(t, 0.0), 1.0)
+    return a0 + t * ab0, a1 + t * ab1
+
+
+@njit(cache=True, error_model="numpy")
+def clamp_to_polygon_kernel(p, pts, margin):
+    """:func:`physmodpo_core.feet.clamp_to_polygon`, compiled (the same operations in the same order,
+    the hull by the same monotone chain): the point of the hull of ``pts`` (N, 2), shrunk by
+    ``margin``, nearest ``p`` (2,), in a new array. ``supported_shift`` calls it once per frame."""
+    n = pts.shape[0]
+    out = np.empty(2)
+    if n == 1:
+        out[0], out[1] = pts[0, 0], pts[0, 1]
+        return out
+    c0, c1 = 0.0, 0.0
+    for i in range(n):
+        c0 += pts[i, 0]
+        c1 += pts[i, 1]
+    c0, c1 = c0 / n, c1 / n
+    hull = np.empty((2 * n, 2))
+    h = 0
+    if n < 3:
+        for i in range(n):
+            hull[i, 0], hull[i, 1] = pts[i, 0], pts[i, 1]
+        h = n
+    else:
+        order = np.empty(n, np.int64)  # by x, then y (insertion sort: stable, as Python's sort)
+        for i in range(n):
+            j = i
+            while j > 0 and (pts[order[j - 1], 0] > pts[i, 0] or
+                             (pts[order[j - 1], 0] == pts[i, 0] and pts[order[j - 1], 1] > pts[i, 1])):
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = i
+        chain = np.empty((n + 1, 2))
+        for direction in range(2):  # the lower chain, then the upper one
+            m = 0
+            for k in range(n):
+                i = order[k] if direction == 0 else order[n - 1 - k]
+                q0, q1 = pts[i, 0], pts[i, 1]
+                while m >= 2 and _cross2(chain[m - 2, 0], chain[m - 2, 1], chain[m - 1, 0], chain[m - 1, 1],
+                                         q0, q1) <= 0:
+                    m -= 1
+                chain[m, 0], chain[m, 1] = q0, q1
+                m += 1
+            for k in range(m - 1):
+                hull[h, 0], hull[h, 1] = chain[k, 0], chain[k, 1]
+                h += 1
+    for i in range(h):
+        d0, d1 = hull[i, 0] - c0, hull[i, 1] - c1
+        span = np.sqrt(d0 * d0 + d1 * d1)
+        num, den = max(span - margin, 0.25 * span), max(span, 1e-9)
+        hull[i, 0], hull[i, 1] = c0 + d0 * num / den, c1 + d1 * num / den
+    if h < 3:
+        out[0], out[1] = _nearest_on_segment(p, hull[0, 0], hull[0, 1], hull[h - 1, 0], hull[h - 1, 1])
+        return out
+    inside = True
+    for i in range(h):
+        k = i - 1 if i else h - 1
+        if not _cross2(hull[k, 0], hull[k, 1], hull[i, 0], hull[i, 1], p[0], p[1]) >= 0:
+            inside = False
+            break
+    out[0], out[1] = p[0], p[1]
+    if inside:
+        return out
+    best = np.inf
+    for i in range(h):
+        j = (i + 1) % h
+        q0, q1 = _nearest_on_segment(p, hull[i, 0], hull[i, 1], hull[j, 0], hull[j, 1])
+        e0, e1 = p[0] - q0, p[1] - q1
+        d = np.sqrt(e0 * e0 + e1 * e1)
+        if d < best:
+            out[0], out[1], best = q0, q1, d
+    return out
+
+
 def warm_up() -> None:
     """Compiles every kernel (into numba's cache) on a small problem with the controller's argument
     types, so that the first tracked motion does not wait for the compiler (``scripts/setup.sh``)."""
@@ -902,6 +988,8 @@ def warm_up() -> None:
                                        np.zeros(nv), np.ones(nv - 6), np.ones(nv - 6), 0.002, 8)
     torques_kernel(M, np.zeros(nv), np.zeros(nv), np.zeros(nv), np.arange(6, nv), np.ones(nv - 6))
     floor_contacts_kernel(np.zeros((2, 2), np.int32), np.array([True, False]), np.zeros(2, np.int32))
+    for k in (1, 2, 5):
+        clamp_to_polygon_kernel(np.zeros(2), rng.normal(size=(k, 2)), 0.01)
     for t in (0.0, 0.05):
         reference_at_kernel(np.tile(qpos, (3, 1)), np.zeros((3, nv)), np.zeros((3, nv)), t, 30.0)
         bodies_at_kernel(np.zeros((3, 3, 3)), t, 30.0)

@@ -373,7 +373,8 @@ class _Episode:
         def support(t):
             return np.vstack([c[t][down] for c, down in zip(corners, self.sole_down[t])])
 
-        return supported_shift(com, self.motion.fps, self.ref_contact, support, self.p.support_margin)
+        return supported_shift(com, self.motion.fps, self.ref_contact, support, self.p.support_margin,
+                               clamp=self._kernels.clamp_to_polygon_kernel)
 
     def _reference_centroidal(self, scratch=None) -> tuple[np.ndarray, np.ndarray]:
         """(T, 3) whole-body centre of mass and (T, 3) angular momentum about it, of the cleaned reference
