@@ -368,10 +368,13 @@ class _Episode:
         (:func:`physmodpo_core.support.supported_shift`, margin ``support_margin``)."""
         from physmodpo_core.support import supported_shift
 
-        corners = [self._target_soles(k)[..., :2] for k in range(len(self.foot_joint))]
+        # every foot's corners side by side, foot by foot: a frame's support in one indexing
+        corners = np.stack([self._target_soles(k)[..., :2] for k in range(len(self.foot_joint))], 1)
+        corners = np.ascontiguousarray(corners.reshape(len(corners), -1, 2))
+        down = self.sole_down.reshape(len(self.sole_down), -1)
 
         def support(t):
-            return np.vstack([c[t][down] for c, down in zip(corners, self.sole_down[t])])
+            return corners[t][down[t]]
 
         return supported_shift(com, self.motion.fps, self.ref_contact, support, self.p.support_margin,
                                clamp=self._kernels.clamp_to_polygon_kernel)
