@@ -118,9 +118,9 @@ def supported_shift(com: np.ndarray, fps: float, on_floor: np.ndarray,
     where it does not it is moved onto it by the path's :func:`cart_table_shift`. Frames near
     flight (:func:`near_flight` of ``on_floor`` (T, F)) keep their point where it is; the first and
     last :data:`ZMP_EDGE_FRAMES` frames are free. ``clamp(point, points, margin)`` puts a point in
-    the shrunk hull (:func:`~physmodpo_core.feet.clamp_to_polygon`, or a compiled equivalent:
-    the whole-body tracker passes its kernel, which this per-frame loop's cost was mostly the
-    Python hull's).
+    the shrunk hull: :func:`~physmodpo_core.feet.clamp_to_polygon`, or a compiled equivalent (the
+    whole-body tracker passes its kernel; with the Python hull this loop was most of a track's
+    set-up).
     """
     from .feet import clamp_to_polygon
 
