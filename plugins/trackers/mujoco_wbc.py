@@ -370,7 +370,7 @@ class _Episode:
 
         # every foot's corners side by side, foot by foot: a frame's support in one indexing
         corners = np.stack([self._target_soles(k)[..., :2] for k in range(len(self.foot_joint))], 1)
-        corners = np.ascontiguousarray(corners.reshape(len(corners), -1, 2))
+        corners = corners.reshape(len(corners), -1, 2)
         down = self.sole_down.reshape(len(self.sole_down), -1)
 
         def support(t):
@@ -990,9 +990,10 @@ class _Lookahead:
             cost = self.cost(data, t, cands[0])
         costs, best, kept = [cost], 0, self._outcome(in_tail=continued)
         # good enough to keep unsampled: under the tolerance, or (lookahead_drift) no worse than now
-        drift = self.p.lookahead_drift
-        enough = max(self.p.lookahead_tolerance, self._step_cost(data, t) + drift if drift > 0 else 0.0)
-        accept = max(self.p.lookahead_accept, enough if drift > 0 else 0.0)
+        enough, accept = self.p.lookahead_tolerance, self.p.lookahead_accept
+        if self.p.lookahead_drift > 0:
+            enough = max(enough, self._step_cost(data, t) + self.p.lookahead_drift)
+            accept = max(accept, enough)
         if costs[0] >= enough:
             while len(cands) < n:  # (all drawn first: stopping early leaves the draws of later plannings as they were)
                 cands.append(previous + self.rng.normal(0.0, self.p.lookahead_sigma, 4))
